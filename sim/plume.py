@@ -1,0 +1,259 @@
+"""Lagrangian puff plume from a pulsating point source (Liberzon et al. 2018, Eq. 1-2).
+
+A source at the origin of the plume frame releases an instantaneous puff of mass ``m``
+every ``T`` seconds (first puff at t = 0). Each puff centre is advected with the
+instantaneous wind at the centre, Eq. (2): ``r_p(t + Dt) = r_p(t) + U(r_p, t) Dt``.
+
+Eq. (2)'s increment ``Dt`` is physics, not numerics: with fluctuations that are white at
+the increment, the spread of puff centres is ``TI U sqrt(Dt t)``, so ``Dt`` plays the part of
+the Lagrangian decorrelation time of the turbulence (``advection_step_s``, default 1 s).
+The mean part of the wind (U + U_g, V_m) is applied at every simulation step; the
+fluctuation a puff feels is drawn at its centre every ``Dt`` and held in between. The
+simulation step ``dt`` can then be refined without changing the plume's statistics.
+Its spread grows with age a: ``sigma_h = A_h a^B_h``, ``sigma_z = A_z a^B_z``.
+
+Concentration, Eq. (1), summed over the live puffs:
+
+    C(r, t) = sum_i m / ((2 pi)^{3/2} sigma_h^2 sigma_z)
+              * exp(-|r - r_p,i|^2 / (2 sigma_h^2) - (z - z0)^2 / (2 sigma_z^2))
+
+The paper prints the vertical term as ``exp(-z0 / 2 sigma_z^2)``, which is not
+dimensionless; we use the Gaussian ``(z - z0)^2``, with ``z`` the query height and ``z0``
+the release height (the paper's fliers and source share the ground plane, z = z0).
+
+Spread coefficient: ``A_h = k_h * TI * U``. Taylor's short-time dispersion gives an
+absolute spread ``TI * U * a``; a puff's own (relative) growth is due only to eddies smaller
+than the puff and is a fraction ``k_h`` of it, while the rest of the absolute spread is the
+wandering of puff centres, which Eq. (2) produces from the fluctuations. See the README.
+
+Retirement: the peak concentration of a puff, at its centre, falls monotonically with age
+(B > 0). Once it is below the detection threshold the puff can never be detected anywhere
+again, so it is dropped; memory is bounded by ``max_age / T`` puffs per field.
+
+Puffs of all ``F`` fields are released at the same instants, so they share one age vector;
+positions are per field, shape (F, P, 2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.errors import ParameterError
+from sim.wind import WindField
+
+_NORM = (2 * math.pi) ** 1.5
+# Points whose vectorised sum lies this close (relatively) to the threshold are re-summed
+# exactly, so fast and reference detections agree bit for bit.
+_EXACT_BAND = 1e-9
+
+
+@dataclass(frozen=True)
+class PlumeParams:
+    """Puff source and dispersion parameters."""
+
+    release_period_s: float = 1.0
+    # Eq. (2)'s increment: the Lagrangian decorrelation time of the fluctuations, s.
+    advection_step_s: float = 1.0
+    puff_mass: float = 1.0
+    # A_h = spread_coeff * TI * U (m/s when B_h = 1).
+    spread_coeff: float = 0.1
+    growth_exponent_h: float = 1.0
+    growth_exponent_z: float = 1.0
+    # A_z / A_h.
+    vertical_ratio: float = 1.0
+    source_height_m: float = 0.0
+    # Detection threshold C*, mass units per m^3. The default makes a puff undetectable
+    # once sigma_h = sigma_z = 1 m: C* = m / ((2 pi)^1.5 * 1 m^3).
+    threshold: float = 1.0 / _NORM
+
+    def __post_init__(self) -> None:
+        for name in ("release_period_s", "advection_step_s", "puff_mass", "spread_coeff", "growth_exponent_h",
+                     "growth_exponent_z", "vertical_ratio", "threshold"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ParameterError(name, f"must be a finite number > 0, got {v!r}")
+        if not math.isfinite(self.source_height_m):
+            raise ParameterError("source_height_m", "must be finite")
+
+
+def spread_coefficients(params: PlumeParams, turbulence_intensity: float,
+                        mean_speed_m_s: float) -> tuple[float, float]:
+    """(A_h, A_z) for a given turbulence intensity and mean wind."""
+    a_h = params.spread_coeff * turbulence_intensity * mean_speed_m_s
+    if not a_h > 0:
+        raise ParameterError(
+            "turbulence_intensity",
+            f"puff growth A_h = spread_coeff*TI*U must be > 0 (TI={turbulence_intensity}, "
+            f"U={mean_speed_m_s})",
+        )
+    return a_h, a_h * params.vertical_ratio
+
+
+def max_detectable_age(params: PlumeParams, a_h: float, a_z: float) -> float:
+    """Age beyond which a puff's peak concentration is below the threshold, s."""
+    # peak(a) = m / (NORM A_h^2 A_z a^(2 B_h + B_z)) = C*  ->  solve for a.
+    k = params.puff_mass / (_NORM * a_h * a_h * a_z * params.threshold)
+    return k ** (1.0 / (2 * params.growth_exponent_h + params.growth_exponent_z))
+
+
+def puff_sigmas(params: PlumeParams, a_h: float, a_z: float,
+                age_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    age = np.asarray(age_s, dtype=float)
+    return a_h * age ** params.growth_exponent_h, a_z * age ** params.growth_exponent_z
+
+
+class PuffField:
+    """The puffs of ``F`` independent plumes sharing parameters and release times.
+
+    ``wind`` supplies the advecting velocity of each field; ``t_s`` starts at 0 with one
+    puff at the source.
+    """
+
+    def __init__(self, params: PlumeParams, wind: WindField) -> None:
+        self.params = params
+        self.wind = wind
+        self.n_fields = wind.n_fields
+        self.a_h, self.a_z = spread_coefficients(
+            params, wind.params.turbulence_intensity, wind.params.mean_speed_m_s
+        )
+        self.max_age_s = max_detectable_age(params, self.a_h, self.a_z)
+        self.t_s = 0.0
+        self._next_release = 0
+        self.release_t_s = np.empty(0)
+        self.xy = np.empty((self.n_fields, 0, 2))
+        # Fluctuation each puff holds until the next advection instant, (F, P, 2).
+        self._fluct = np.empty((self.n_fields, 0, 2))
+        self._refresh_k = 0
+        self._release_until(0.0)
+
+    # -- state -------------------------------------------------------------------------
+    @property
+    def n_puffs(self) -> int:
+        return self.release_t_s.size
+
+    @property
+    def age_s(self) -> np.ndarray:
+        return self.t_s - self.release_t_s
+
+    def _release_until(self, t_s: float) -> None:
+        T = self.params.release_period_s
+        last = math.floor(t_s / T + 1e-9)
+        if last < self._next_release:
+            return
+        times = np.arange(self._next_release, last + 1) * T
+        self._next_release = last + 1
+        self.release_t_s = np.concatenate([self.release_t_s, times])
+        self.xy = np.concatenate([self.xy, np.zeros((self.n_fields, times.size, 2))], axis=1)
+        # A new puff feels the fluctuation at the source until the next advection instant.
+        self._fluct = np.concatenate([self._fluct, self.wind.fluctuation(times.size)], axis=1)
+
+    def _retire(self) -> None:
+        keep = self.age_s <= self.max_age_s
+        if not keep.all():
+            # Ages are sorted (oldest first), so retiring drops a prefix.
+            first = int(np.argmax(keep)) if keep.any() else self.n_puffs
+            self.release_t_s = self.release_t_s[first:]
+            self.xy = self.xy[:, first:]
+            self._fluct = self._fluct[:, first:]
+
+    def step(self, dt_s: float) -> None:
+        """Advect puffs over ``dt_s`` (explicit Euler, Eq. 2), release, retire."""
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        if self.t_s + 1e-9 >= self._refresh_k * self.params.advection_step_s:
+            self._fluct = self.wind.fluctuation(self.n_puffs)
+            self._refresh_k += 1
+        if self.n_puffs:
+            vel = self.wind.mean(self.t_s)[:, None, :] + self._fluct
+            self.xy = self.xy + vel * dt_s
+        self.t_s += dt_s
+        self._release_until(self.t_s)
+        self._retire()
+
+    # -- observation -------------------------------------------------------------------
+    def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per puff: peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2), shapes (P,)."""
+        age = self.age_s
+        # A puff released at this very instant has no extent yet; it is a point and
+        # contributes nothing off its centre. Give it the smallest positive age.
+        age = np.maximum(age, 1e-9)
+        sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, age)
+        amp = self.params.puff_mass / (_NORM * sh * sh * sz)
+        return amp, 0.5 / (sh * sh), 0.5 / (sz * sz)
+
+    def concentration(self, xy: np.ndarray, z_m: np.ndarray | float = 0.0) -> np.ndarray:
+        """Concentration at query points ``xy`` (m, shape (F, N, 2)) and heights ``z_m``
+        (broadcastable to (F, N)); returns (F, N), mass per m^3."""
+        xy = np.asarray(xy, dtype=float)
+        if xy.ndim != 3 or xy.shape[0] != self.n_fields or xy.shape[2] != 2:
+            raise ValueError(f"xy must have shape ({self.n_fields}, N, 2), got {xy.shape}")
+        n = xy.shape[1]
+        out = np.zeros((self.n_fields, n))
+        if self.n_puffs == 0 or n == 0:
+            return out
+        amp, ih, iz = self._terms()
+        dz = np.broadcast_to(np.asarray(z_m, dtype=float) - self.params.source_height_m,
+                             (self.n_fields, n))
+        # Chunk over query points to bound the (F, n, P) temporaries.
+        chunk = max(1, 2_000_000 // max(1, self.n_fields * self.n_puffs))
+        for s in range(0, n, chunk):
+            e = min(n, s + chunk)
+            d = xy[:, s:e, None, :] - self.xy[:, None, :, :]
+            r2 = d[..., 0] ** 2 + d[..., 1] ** 2
+            expo = r2 * ih + (dz[:, s:e, None] ** 2) * iz
+            out[:, s:e] = (amp * np.exp(-expo)).sum(axis=2)
+        return out
+
+    def detect(self, xy: np.ndarray, z_m: np.ndarray | float = 0.0) -> np.ndarray:
+        """Threshold detection (C >= C*) at query points; returns bool (F, N)."""
+        c = self.concentration(xy, z_m)
+        thr = self.params.threshold
+        hit = c >= thr
+        close = np.abs(c - thr) <= _EXACT_BAND * thr
+        if close.any():
+            zz = np.broadcast_to(np.asarray(z_m, dtype=float), c.shape)
+            for f, i in zip(*np.nonzero(close), strict=False):
+                exact = reference_concentration(self, f, xy[f, i], float(zz[f, i]))
+                hit[f, i] = exact >= thr
+        return hit
+
+    def snapshot(self) -> dict:
+        """Puff centres, ages and sigmas, for figures and ground truth."""
+        sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, np.maximum(self.age_s, 0))
+        return {"t_s": self.t_s, "xy": self.xy.copy(), "age_s": self.age_s.copy(),
+                "sigma_h_m": sh, "sigma_z_m": sz}
+
+
+def reference_concentration(field: PuffField, f: int, xy: np.ndarray, z_m: float) -> float:
+    """Brute-force Eq. (1) at one point of field ``f``: every puff, plain exact sum.
+
+    Kept as the independent reference for tests and the benchmark; deliberately written
+    with scalar ``math`` and no array arithmetic.
+    """
+    p = field.params
+    terms = []
+    x, y = float(xy[0]), float(xy[1])
+    dz = z_m - p.source_height_m
+    for j in range(field.n_puffs):
+        age = max(field.t_s - float(field.release_t_s[j]), 1e-9)
+        sh = field.a_h * age ** p.growth_exponent_h
+        sz = field.a_z * age ** p.growth_exponent_z
+        px, py = float(field.xy[f, j, 0]), float(field.xy[f, j, 1])
+        r2 = (x - px) ** 2 + (y - py) ** 2
+        terms.append(p.puff_mass / (_NORM * sh * sh * sz)
+                     * math.exp(-r2 / (2 * sh * sh) - dz * dz / (2 * sz * sz)))
+    return math.fsum(terms)
+
+
+def reference_detect(field: PuffField, xy: np.ndarray, z_m: np.ndarray | float = 0.0) -> np.ndarray:
+    """Brute-force detection at (F, N, 2) query points."""
+    xy = np.asarray(xy, dtype=float)
+    zz = np.broadcast_to(np.asarray(z_m, dtype=float), xy.shape[:2])
+    out = np.zeros(xy.shape[:2], dtype=bool)
+    for f in range(xy.shape[0]):
+        for i in range(xy.shape[1]):
+            out[f, i] = reference_concentration(field, f, xy[f, i], float(zz[f, i])) >= field.params.threshold
+    return out
