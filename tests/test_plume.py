@@ -1,0 +1,172 @@
+"""Physics of the puff plume (Eq. 1-2) and agreement of the fast path with the brute force."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.errors import ParameterError
+from sim.plume import (
+    PlumeParams,
+    PuffField,
+    max_detectable_age,
+    reference_concentration,
+    reference_detect,
+)
+from sim.wind import WindField, WindParams
+
+
+def make(n_fields=1, seed=0, wind=None, duration=600.0, **plume):
+    wp = wind or WindParams()
+    rngs = [np.random.default_rng([seed, f]) for f in range(n_fields)]
+    return PuffField(PlumeParams(**plume), WindField(wp, rngs, duration))
+
+
+def run(field, t_s, dt=0.05):
+    for _ in range(int(round(t_s / dt))):
+        field.step(dt)
+
+
+@pytest.mark.parametrize("age", [0.5, 3.0, 12.0])
+def test_puff_mass_is_conserved(age):
+    # One puff (the next release is far in the future), integrated over a 3-D grid.
+    f = make(release_period_s=1e6, puff_mass=2.5, vertical_ratio=0.5, source_height_m=1.0)
+    run(f, age)
+    assert f.n_puffs == 1
+    sh, sz = f.snapshot()["sigma_h_m"][0], f.snapshot()["sigma_z_m"][0]
+    cx, cy = f.xy[0, 0]
+    nh, nz = 61, 41
+    gx = np.linspace(cx - 6 * sh, cx + 6 * sh, nh)
+    gy = np.linspace(cy - 6 * sh, cy + 6 * sh, nh)
+    gz = np.linspace(1.0 - 6 * sz, 1.0 + 6 * sz, nz)
+    X, Y, Z = np.meshgrid(gx, gy, gz, indexing="ij")
+    c = f.concentration(np.stack([X.ravel(), Y.ravel()], axis=1)[None], Z.ravel()[None])[0]
+    dv = (gx[1] - gx[0]) * (gy[1] - gy[0]) * (gz[1] - gz[0])
+    assert c.sum() * dv == pytest.approx(2.5, rel=1e-3)
+
+
+@pytest.mark.parametrize("b", [1.0, 0.75])
+def test_sigma_follows_growth_law(b):
+    f = make(release_period_s=1e6, growth_exponent_h=b, growth_exponent_z=b)
+    for age in (1.0, 4.0, 9.0):
+        run(f, age - (f.t_s))
+        snap = f.snapshot()
+        assert snap["sigma_h_m"][0] == pytest.approx(f.a_h * age**b, rel=1e-9)
+        # Measured second moment of the concentration along y equals sigma_h^2.
+        cx, cy = f.xy[0, 0]
+        s = snap["sigma_h_m"][0]
+        y = np.linspace(cy - 8 * s, cy + 8 * s, 4001)
+        pts = np.stack([np.full_like(y, cx), y], axis=1)[None]
+        c = f.concentration(pts)[0]
+        var = np.sum(c * (y - cy) ** 2) / np.sum(c)
+        assert math.sqrt(var) == pytest.approx(s, rel=1e-3)
+
+
+def test_spread_coefficient_tied_to_turbulence_intensity():
+    for ti in (0.05, 0.3):
+        f = make(wind=WindParams(turbulence_intensity=ti, mean_speed_m_s=2.0), spread_coeff=0.1)
+        assert f.a_h == pytest.approx(0.1 * ti * 2.0)
+
+
+def test_puff_centres_drift_at_mean_wind():
+    ti, dt_adv, t = 0.2, 1.0, 20.0
+    f = make(n_fields=400, release_period_s=1e6, wind=WindParams(turbulence_intensity=ti),
+             advection_step_s=dt_adv)
+    run(f, t)
+    x, y = f.xy[:, 0, 0], f.xy[:, 0, 1]
+    spread = ti * 1.0 * math.sqrt(dt_adv * t)  # random walk of held fluctuations
+    se = spread / math.sqrt(400)
+    assert x.mean() == pytest.approx(1.0 * t, abs=4 * se)
+    assert y.mean() == pytest.approx(0.0, abs=4 * se)
+    assert y.std() == pytest.approx(spread, rel=0.15)
+
+
+def test_centre_spread_independent_of_simulation_step():
+    # Eq. (2)'s increment is physical (advection_step_s), so refining dt keeps the statistics.
+    stds = []
+    for dt in (0.05, 0.25):
+        f = make(n_fields=400, seed=3, release_period_s=1e6, wind=WindParams(turbulence_intensity=0.2))
+        run(f, 10.0, dt)
+        stds.append(f.xy[:, 0, 1].std())
+    assert stds[0] == pytest.approx(stds[1], rel=0.15)
+
+
+def test_fast_path_matches_brute_force_on_seeded_fields():
+    f = make(n_fields=3, seed=11, wind=WindParams(turbulence_intensity=0.15, gust_amplitude=0.3,
+                                                   meander_amplitude_m_s=0.2))
+    run(f, 40.0)
+    rng = np.random.default_rng(5)
+    pts = np.stack([rng.uniform(-1, 35, (3, 300)), rng.uniform(-2, 2, (3, 300))], axis=2)
+    z = rng.uniform(-0.5, 0.5, (3, 300))
+    fast = f.concentration(pts, z)
+    ref = np.array([[reference_concentration(f, i, pts[i, j], z[i, j]) for j in range(300)]
+                    for i in range(3)])
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-300)
+    det = f.detect(pts, z)
+    np.testing.assert_array_equal(det, reference_detect(f, pts, z))
+    assert det.any() and not det.all()  # the sample straddles the threshold
+
+
+def test_detection_at_threshold_is_exact():
+    # A point placed where C equals the threshold to rounding: the fast path defers to the
+    # exact sum, so it agrees with the reference.
+    f = make(release_period_s=1e6)
+    run(f, 5.0)
+    cx, cy = f.xy[0, 0]
+    sh = f.snapshot()["sigma_h_m"][0]
+    peak = f.concentration(np.array([[[cx, cy]]]))[0, 0]
+    r = sh * math.sqrt(2 * math.log(peak / f.params.threshold))
+    for dr in (-1e-12, 0.0, 1e-12):
+        p = np.array([[[cx, cy + r + dr]]])
+        assert f.detect(p)[0, 0] == reference_detect(f, p)[0, 0]
+
+
+def test_puffs_retired_and_memory_bounded():
+    f = make(wind=WindParams(turbulence_intensity=0.3))
+    amax = max_detectable_age(f.params, f.a_h, f.a_z)
+    bound = math.ceil(amax / f.params.release_period_s) + 1
+    for _ in range(int(3 * amax / 0.1)):
+        f.step(0.1)
+        assert f.n_puffs <= bound
+        assert f.age_s.max() <= amax + 1e-9
+    # At the retirement age the peak concentration has fallen to the threshold.
+    peak = f.params.puff_mass / ((2 * math.pi) ** 1.5 * (f.a_h * amax) ** 2 * (f.a_z * amax))
+    assert peak == pytest.approx(f.params.threshold, rel=1e-9)
+
+
+def test_detect_is_threshold_of_concentration():
+    f = make(n_fields=2, seed=2)
+    run(f, 30.0)
+    pts = np.stack(np.meshgrid(np.linspace(0, 30, 40), np.linspace(-1.5, 1.5, 20)), -1).reshape(1, -1, 2)
+    pts = np.repeat(pts, 2, axis=0)
+    np.testing.assert_array_equal(f.detect(pts), f.concentration(pts) >= f.params.threshold)
+
+
+def test_same_seed_same_plume():
+    a, b = make(n_fields=2, seed=9), make(n_fields=2, seed=9)
+    run(a, 15.0)
+    run(b, 15.0)
+    np.testing.assert_array_equal(a.xy, b.xy)
+    c = make(n_fields=2, seed=10)
+    run(c, 15.0)
+    assert not np.array_equal(a.xy, c.xy)
+
+
+@pytest.mark.parametrize(
+    "kw, name",
+    [({"growth_exponent_h": 0.0}, "growth_exponent_h"),
+     ({"growth_exponent_z": -1.0}, "growth_exponent_z"),
+     ({"release_period_s": 0}, "release_period_s"),
+     ({"threshold": -1}, "threshold"),
+     ({"spread_coeff": 0}, "spread_coeff")],
+)
+def test_bad_plume_parameters_named(kw, name):
+    with pytest.raises(ParameterError) as e:
+        PlumeParams(**kw)
+    assert e.value.parameter == name
+
+
+def test_zero_turbulence_refused_by_plume():
+    with pytest.raises(ParameterError) as e:
+        make(wind=WindParams(turbulence_intensity=0.0))
+    assert e.value.parameter == "turbulence_intensity"
