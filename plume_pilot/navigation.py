@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -112,7 +112,6 @@ class NavigatorState:
     search_time_s: np.ndarray
     detections: np.ndarray
     t_prev_s: float | None = None
-    extra: dict = field(default_factory=dict)
 
     @classmethod
     def new(cls, seeds: np.ndarray) -> NavigatorState:
