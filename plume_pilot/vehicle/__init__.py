@@ -1,0 +1,20 @@
+"""The Vehicle interface and its backends (pymavlink for PX4 / ArduPilot; a fake for tests)."""
+
+from plume_pilot.vehicle.base import (
+    Autopilot,
+    CommandRejected,
+    ConnectTimeout,
+    LandedState,
+    LinkLost,
+    Mode,
+    Telemetry,
+    Vehicle,
+    VehicleError,
+)
+
+DEFAULT_CONNECT = "udpin:0.0.0.0:14540"
+
+__all__ = [
+    "Autopilot", "CommandRejected", "ConnectTimeout", "DEFAULT_CONNECT", "LandedState", "LinkLost",
+    "Mode", "Telemetry", "Vehicle", "VehicleError",
+]
