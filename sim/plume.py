@@ -220,6 +220,68 @@ class PuffField:
                 hit[f, i] = exact >= thr
         return hit
 
+    def detect_points(self, field: np.ndarray, xy: np.ndarray, z_m: float = 0.0) -> np.ndarray:
+        """Detection at ``K`` points, each in its own field: ``field`` int (K,), ``xy`` m (K, 2),
+        one height ``z_m``; returns bool (K,). Same answer as :meth:`detect`.
+
+        Why: a point only "sees" the few puffs near it, so summing over all ``P`` puffs (what
+        :meth:`concentration` does) wastes most of the work. Puff ``j`` contributes more than
+        ``eps * C*`` only within ``rc_j`` of its centre (``amp_j exp(-rc_j^2 ih_j) = eps C*``);
+        with the puffs of a field sorted by x, the prefix max of ``x + rc`` and the suffix min
+        of ``x - rc`` are monotone, so two binary searches give an index window holding every
+        puff that can matter. What is left out sums to below ``1e-3`` of the exact-comparison
+        band, and sums inside the band are redone exactly, so detection is the reference's.
+        """
+        field = np.asarray(field, dtype=np.int64).reshape(-1)
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        k = field.size
+        hit = np.zeros(k, dtype=bool)
+        if self.n_puffs == 0 or k == 0:
+            return hit
+        thr = self.params.threshold
+        p_n = self.n_puffs
+        amp, ih, iz = self._terms()
+        eps = 1e-3 * _EXACT_BAND / p_n
+        with np.errstate(divide="ignore"):
+            lg = np.log(amp / (thr * eps))
+        # Puffs too faint to ever reach eps*C* get rc = -inf (never needed).
+        rc = np.where(lg > 0, np.sqrt(np.maximum(lg, 0.0) / ih), -np.inf)
+        order = np.argsort(self.xy[:, :, 0], axis=1, kind="stable")  # (F, P)
+        xs = np.take_along_axis(self.xy[:, :, 0], order, axis=1)
+        ys = np.take_along_axis(self.xy[:, :, 1], order, axis=1)
+        rcs = rc[order]
+        hi_env = np.maximum.accumulate(xs + rcs, axis=1)
+        lo_env = np.minimum.accumulate((xs - rcs)[:, ::-1], axis=1)[:, ::-1]
+        lo = np.empty(k, dtype=np.int64)
+        hi = np.empty(k, dtype=np.int64)
+        qx = xy[:, 0]
+        for f in np.unique(field):
+            sel = field == f
+            q = qx[sel]
+            # First puff whose prefix envelope reaches q; one past the last puff whose
+            # suffix envelope starts at or before q.
+            lo[sel] = np.searchsorted(hi_env[f], q, side="left") + f * p_n
+            hi[sel] = np.searchsorted(lo_env[f], q, side="right") + f * p_n
+        n_win = np.maximum(hi - lo, 0)
+        w = int(n_win.max())
+        c = np.zeros(k)
+        if w:
+            idx = lo[:, None] + np.arange(w)
+            valid = np.arange(w) < n_win[:, None]
+            idx = np.where(valid, idx, 0)
+            j = order.reshape(-1)[idx]
+            dx = qx[:, None] - xs.reshape(-1)[idx]
+            dy = xy[:, 1, None] - ys.reshape(-1)[idx]
+            dz = z_m - self.params.source_height_m
+            expo = (dx * dx + dy * dy) * ih[j] + (dz * dz) * iz[j]
+            terms = np.where(valid, amp[j] * np.exp(-expo), 0.0)
+            c = terms.sum(axis=1)
+        hit = c >= thr
+        close = np.abs(c - thr) <= _EXACT_BAND * thr
+        for i in np.nonzero(close)[0]:
+            hit[i] = reference_concentration(self, int(field[i]), xy[i], float(z_m)) >= thr
+        return hit
+
     def snapshot(self) -> dict:
         """Puff centres, ages and sigmas, for figures and ground truth."""
         sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, np.maximum(self.age_s, 0))
