@@ -487,16 +487,15 @@ class MissionRunner:
         self.phase = MissionPhase.LINK_LOST
         self.event(f"LINK LOST (no heartbeat for {tel.heartbeat_age_s or 0:.1f}s): stopped commanding, "
                    "the autopilot's failsafe is in charge")
-        t_lost = tel.t_s
-        waited = 0.0
         while True:
             if self._stop:
                 raise MissionEnd("interrupted", "stop requested while the link was lost", None)
-            tel = self.v.wait_until(tel.t_s + 0.5, timeout_s=0.5)
+            # Nothing arrives, so vehicle time is the last stamp plus the (estimated) silence.
+            now = tel.t_s + (tel.heartbeat_age_s or 0.0)
+            tel = self.v.wait_until(now + 0.5, timeout_s=0.5)
             if tel.link_ok and tel.heartbeat_age_s is not None and tel.heartbeat_age_s < 1.5:
                 break
-            waited += 0.5 if tel.t_s <= t_lost else 0.0
-            if waited >= fs.link_restore_wait_s:
+            if (tel.heartbeat_age_s or 0.0) >= fs.link_restore_wait_s:
                 raise MissionEnd("link_lost", f"link not restored within {fs.link_restore_wait_s}s", None)
         self.tel = tel
         self.event(f"LINK RESTORED: mode {tel.mode_name}, armed {tel.armed}")

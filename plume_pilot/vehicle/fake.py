@@ -133,10 +133,11 @@ class FakeVehicle(Vehicle):
         for i in range(3):
             self.vel[i] += a * (target[i] - self.vel[i])
             self.pos[i] += self.vel[i] * dt
-        if self.pos[2] >= 0.0:
+        landing = self.mode in (Mode.LAND, Mode.RTL) and self.armed and target[2] > 0
+        if self.pos[2] >= 0.0 or (landing and self.pos[2] > -0.1):
             self.pos[2] = 0.0
             self.vel[2] = min(0.0, self.vel[2])
-            if self.mode in (Mode.LAND, Mode.RTL) and self.armed and self.t_s > 0:
+            if landing:
                 self.armed = False
                 self.events.append((self.t_s, "landed"))
         tk = self.faults.mode_takeover

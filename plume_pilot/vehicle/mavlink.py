@@ -199,24 +199,35 @@ class MavlinkVehicle(Vehicle):
         self._threads: list[threading.Thread] = []
 
     # ------------------------------------------------------------------ link
-    def connect(self, timeout_s: float = 10.0) -> None:
-        url = self.url
-        kwargs = {}
-        if url.startswith("/dev/") or url.upper().startswith("COM"):
-            dev, _, baud = url.partition(":")
-            url, kwargs = dev, {"baud": int(baud or 57600)}
+    def open(self) -> int | None:
+        """Open the link and start receiving (idempotent). Returns the local UDP port, so a
+        caller can bind ``udpin:127.0.0.1:0`` and tell a simulator where to send."""
+        if self.conn is None:
+            url = self.url
+            kwargs = {}
+            if url.startswith("/dev/") or url.upper().startswith("COM"):
+                dev, _, baud = url.partition(":")
+                url, kwargs = dev, {"baud": int(baud or 57600)}
+            try:
+                self.conn = mavutil.mavlink_connection(
+                    url, source_system=self.source_system, source_component=self.source_component,
+                    dialect="ardupilotmega", **kwargs)
+            except Exception as e:  # socket errors, bad device
+                raise ConnectTimeout(f"cannot open {self.url}: {e}") from None
+            self.conn.mav.set_send_callback(self._on_send)
+            if self._tlog_path is not None:
+                self._tlog = open(self._tlog_path, "wb")
+            rx = threading.Thread(target=self._rx_loop, name="mavlink-rx", daemon=True)
+            rx.start()
+            self._threads.append(rx)
+        port = getattr(self.conn, "port", None)
         try:
-            self.conn = mavutil.mavlink_connection(
-                url, source_system=self.source_system, source_component=self.source_component,
-                dialect="ardupilotmega", autoreconnect=True, **kwargs)
-        except Exception as e:  # socket errors, bad device
-            raise ConnectTimeout(f"cannot open {self.url}: {e}") from None
-        self.conn.mav.set_send_callback(self._on_send)
-        if self._tlog_path is not None:
-            self._tlog = open(self._tlog_path, "wb")
-        rx = threading.Thread(target=self._rx_loop, name="mavlink-rx", daemon=True)
-        rx.start()
-        self._threads.append(rx)
+            return int(port.getsockname()[1])
+        except (AttributeError, OSError, TypeError, IndexError):
+            return None
+
+    def connect(self, timeout_s: float = 10.0) -> None:
+        self.open()
         # udpout / tcp: the autopilot learns our address from our first frames.
         self._send_heartbeat()
         deadline = time.monotonic() + timeout_s

@@ -1,0 +1,260 @@
+"""The mission runner against the in-process fake vehicle (injected, lockstep clock): the
+rules and failsafes at exact vehicle times, in milliseconds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plume_pilot.mission import (
+    Action,
+    Arrival,
+    Geofence,
+    MissionRunner,
+    WideCast,
+    WideCastConfig,
+    altitude_hold_down_m_s,
+    clamp_to_geofence,
+    mission_from_dict,
+)
+from plume_pilot.vehicle.base import Mode
+from plume_pilot.vehicle.fake import FakeFaults, FakeVehicle
+
+WIND = (-1.0, 0.0)  # air moving south: the plume trails south of the source
+
+
+class ConePlume:
+    """Intermittent Gaussian plume from ``src`` (n, e) along the wind; blocks of
+    ``block_s`` are on with probability ``p_on`` (seeded)."""
+
+    def __init__(self, src=(20.0, 0.0), wind=WIND, seed=0, amp=10.0, block_s=0.3, p_on=0.6):
+        self.src, self.wind = src, wind
+        self.rng = np.random.default_rng(seed)
+        self.block_s, self.p_on, self.amp = block_s, p_on, amp
+        self._on: dict[int, bool] = {}
+
+    def __call__(self, t, ned):
+        w = math.hypot(*self.wind)
+        ux, uy = self.wind[0] / w, self.wind[1] / w
+        dn, de = ned[0] - self.src[0], ned[1] - self.src[1]
+        x, y = dn * ux + de * uy, -dn * uy + de * ux
+        if x < -0.5:
+            return 0.0
+        k = int(t / self.block_s)
+        if k not in self._on:
+            self._on[k] = bool(self.rng.random() < self.p_on)
+        if not self._on[k]:
+            return 0.0
+        sig = 0.5 + 0.15 * max(x, 0.0)
+        return self.amp / (1 + max(x, 0.0)) * math.exp(-y * y / (2 * sig * sig))
+
+
+def wind_const(t, ned):
+    return WIND
+
+
+BASE = {"strategy": {"ground_speed_m_s": 1.0}, "arrival": {"odour_level": 3.0, "min_fraction": 0.3},
+        "max_mission_time_s": 120}
+
+
+def mission(**over):
+    d = {k: dict(v) if isinstance(v, dict) else v for k, v in BASE.items()}
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(d.get(k), dict):
+            d[k].update(v)
+        else:
+            d[k] = v
+    return mission_from_dict(d, "test")
+
+
+def fly(m, odour=None, wind=wind_const, **kw):
+    events, samples = [], []
+    v = FakeVehicle(odour or ConePlume(), wind, start_ned_m=(0.0, 0.5, 0.0), **kw)
+    r = MissionRunner(m, v, on_sample=samples.append, on_event=lambda t, s: events.append((t, s)))
+    out = r.run()
+    return out, v, r, events, samples
+
+
+def test_reaches_source_and_lands():
+    out, v, r, events, samples = fly(mission())
+    assert out.outcome == "arrived", events[-5:]
+    assert out.exit_code == 0
+    end = [s for s in samples if s.phase == "SEARCH"][-1]
+    # Arrival was declared within a few metres of the (unknown to the pilot) source.
+    assert math.hypot(end.north_m - 20.0, end.east_m) < 3.0
+    assert out.action == "land" and not v.armed
+    # Setpoints went out at the navigator rate, upwind (north) on average.
+    cmds = np.array([s.cmd_n_m_s for s in samples if s.phase == "SEARCH"])
+    assert cmds.mean() > 0.2
+    # Search samples are at the navigator's vehicle-time step.
+    t = np.array([s.t_s for s in samples if s.phase == "SEARCH"])
+    assert np.allclose(np.diff(t), 0.1, atol=1e-6)
+
+
+def test_no_odour_ends_at_max_time_safely():
+    out, v, r, events, _ = fly(mission(max_mission_time_s=20), odour=lambda t, p: 0.0)
+    assert out.outcome == "max_time" and out.exit_code == 1
+    assert abs(out.t_end_s - 20.0) < 0.2
+    assert out.action == "land" and not v.armed
+
+
+def test_odour_silent_is_no_detection_warned_once():
+    plume = ConePlume()
+    silent = lambda t, p: plume(t, p) if t < 6.0 else None  # noqa: E731
+    out, v, r, events, samples = fly(mission(max_mission_time_s=30,
+                                             plume_lost={"after_s": 5, "action": "hold"}), odour=silent)
+    warns = [e for e in events if "odour readings stale" in e[1]]
+    assert len(warns) == 1
+    after = [s for s in samples if s.t_s > 7.5 and s.phase == "SEARCH"]
+    assert after and not any(s.detected for s in after)
+    # With no detections the plume-lost rule ends the flight with its action.
+    assert out.outcome == "plume_lost" and out.action == "hold"
+
+
+def test_wind_missing_holds_position():
+    plume = ConePlume()
+    wind = lambda t, p: WIND if t < 8.0 else None  # noqa: E731
+    out, v, r, events, samples = fly(mission(max_mission_time_s=25), odour=plume, wind=wind)
+    hold = [s for s in samples if s.phase == "WIND_HOLD"]
+    assert hold, "never entered wind hold"
+    assert all(s.cmd_n_m_s == 0 and s.cmd_e_m_s == 0 for s in hold)
+    late = [s for s in hold if s.t_s > 15]
+    assert max(math.hypot(s.vn_m_s, s.ve_m_s) for s in late) < 0.05
+    assert sum("wind estimate missing" in e[1] for e in events) == 1
+    assert out.outcome == "max_time"
+
+
+def test_arming_denied_exits_3_without_flying():
+    out, v, *_ = fly(mission(), faults=FakeFaults(deny_arming=True))
+    assert out.outcome == "arming_denied" and out.exit_code == 3
+    assert not v.armed and max(-v.pos[2], 0) == 0
+
+
+def test_arming_retried_while_not_ready():
+    out, v, r, events, _ = fly(mission(), faults=FakeFaults(not_ready_until_s=3.0))
+    assert out.outcome == "arrived"
+    assert [c for c in v.commands if c[1] == "arm"][0][0] == 0.0
+    assert sum(1 for c in v.commands if c[1] == "arm") >= 6
+
+
+def test_offboard_refused_stops_commanding():
+    out, v, *_ = fly(mission(), faults=FakeFaults(refuse_offboard=True))
+    assert out.outcome == "command_rejected" and out.exit_code == 3
+    assert not v.streaming
+    # Nothing more was asked of the vehicle after the refusal (it hovers in its own hold).
+    assert v.commands[-1][1] == "start_offboard"
+    assert v.mode is not Mode.OFFBOARD and v.armed
+
+
+def test_mode_takeover_stops_commanding():
+    out, v, r, events, samples = fly(mission(), faults=FakeFaults(mode_takeover=(8.0, Mode.MANUAL)))
+    assert out.outcome == "mode_changed" and out.exit_code == 1
+    assert v.mode is Mode.MANUAL, "the pilot fought the takeover"
+    assert not v.streaming
+    assert all(t <= 8.0 + 0.1 for t, name in v.commands if name != "start_offboard") or \
+        not [c for c in v.commands if c[0] > 8.0]
+    assert not [sp for sp in v.setpoints if sp[0] > 8.0 + 1e-6]
+
+
+def test_link_drop_stops_then_resumes():
+    m = mission(failsafes={"link_timeout_s": 1.0})
+    out, v, r, events, samples = fly(m, faults=FakeFaults(link_drop=(8.0, 4.0)))
+    assert "link_lost" in out.failsafes
+    assert any("LINK LOST" in e[1] for e in events) and any("resumed" in e[1] for e in events)
+    # During the drop nothing was streamed; the autopilot's failsafe (hold) took over.
+    assert not [sp for sp in v.setpoints if 9.2 < sp[0] < 12.0]
+    assert any(e[1] == "offboard_loss_failsafe" for e in v.events)
+    assert out.outcome == "arrived"
+
+
+def test_link_drop_exit_when_configured():
+    m = mission(failsafes={"link_timeout_s": 1.0, "on_link_restored": "exit"})
+    out, v, *_ = fly(m, faults=FakeFaults(link_drop=(8.0, 4.0)))
+    assert out.outcome == "link_lost" and out.exit_code == 3
+    assert v.mode is Mode.HOLD  # left to the autopilot
+
+
+def test_link_never_restored_exit_3():
+    m = mission(failsafes={"link_timeout_s": 1.0, "link_restore_wait_s": 5.0})
+    out, v, *_ = fly(m, faults=FakeFaults(link_drop=(8.0, 1000.0)))
+    assert out.outcome == "link_lost" and out.exit_code == 3
+
+
+def test_low_battery_returns():
+    out, v, *_ = fly(mission(battery={"low_pct": 90.0, "action": "rtl"}), battery_drain_pct_s=1.0)
+    assert out.outcome == "low_battery" and out.action == "rtl"
+    assert 8.5 < out.t_end_s < 11.5  # 100% -> 90% at 1 %/s of armed time
+    assert not v.armed and math.hypot(v.pos[0], v.pos[1] - 0.5) < 0.5
+
+
+def test_geofence_clamps_and_breach_triggers_action():
+    # Fence 8 m around the start: the source (20 m) is outside; the pilot must stop inside.
+    out, v, r, events, samples = fly(mission(geofence={"radius_m": 8.0, "margin_m": 1.0}))
+    pos = np.array([[s.north_m, s.east_m - 0.5] for s in samples])
+    assert np.hypot(pos[:, 0], pos[:, 1]).max() < 8.0
+    assert out.outcome == "max_time"
+    # A tight clamp and a sluggish vehicle overshoot: that is a breach.
+    out, v, r, events, samples = fly(mission(geofence={"radius_m": 8.0, "margin_m": 0.0,
+                                                       "brake_time_s": 0.05, "action": "land"}),
+                                     velocity_tau_s=1.5)
+    assert out.outcome == "geofence" and out.action == "land", events[-3:]
+
+
+def test_stop_holds_then_ends():
+    m = mission()
+    v = FakeVehicle(ConePlume(), wind_const)
+    r = MissionRunner(m, v, on_event=lambda t, s: None)
+    orig = v.wait_until
+
+    def wait(t, timeout_s):
+        tel = orig(t, timeout_s)
+        if tel.t_s >= 6.0:
+            r.stop()
+        return tel
+    v.wait_until = wait
+    out = r.run()
+    assert out.outcome == "interrupted" and out.exit_code == 130
+    assert out.action == "hold" and v.mode is Mode.HOLD and not v.streaming and v.armed
+
+
+def test_transit_waypoint_reached_first():
+    m = mission(transit={"north_m": 5.0, "east_m": 3.0, "speed_m_s": 2.0})
+    out, v, r, events, samples = fly(m, odour=lambda t, p: 0.0, wind=wind_const)
+    tr = [s for s in samples if s.phase == "TRANSIT"]
+    se = [s for s in samples if s.phase == "SEARCH"]
+    assert tr and se
+    assert math.hypot(se[0].north_m - 5.0, se[0].east_m - 3.0) < 0.7
+
+
+def test_wide_cast_then_fallback():
+    plume = ConePlume()
+    brief = lambda t, p: plume(t, p) if t < 6.0 else 0.0  # noqa: E731
+    m = mission(plume_lost={"after_s": 3.0, "action": "wide_cast",
+                            "wide_cast": {"leg_s": 2.0, "max_s": 10.0, "then": "land"}})
+    out, v, r, events, samples = fly(m, odour=brief)
+    wc = [s for s in samples if s.phase == "WIDE_CAST"]
+    assert wc and out.outcome == "plume_lost" and out.action == "land"
+    # Wide casting is crosswind (east-west here) and alternates sides.
+    e = np.array([s.cmd_e_m_s for s in wc])
+    assert (e > 0.1).any() and (e < -0.1).any()
+    assert np.abs([s.cmd_n_m_s for s in wc]).max() < 1e-9
+
+
+def test_rules_units():
+    fence = Geofence(radius_m=10.0, margin_m=1.0, brake_time_s=1.0)
+    # At the fence margin moving outward: outward part removed, tangential kept.
+    vn, ve = clamp_to_geofence((9.0, 0.0), (1.0, 0.5), (0.0, 0.0), fence)
+    assert vn == pytest.approx(0.0) and ve == pytest.approx(0.5)
+    # Inward untouched; 4 m from the margin at 1 s brake time: up to 4 m/s outward.
+    assert clamp_to_geofence((5.0, 0.0), (-1.0, 0.0), (0, 0), fence) == (-1.0, 0.0)
+    assert clamp_to_geofence((5.0, 0.0), (6.0, 0.0), (0, 0), fence)[0] == pytest.approx(4.0)
+    assert altitude_hold_down_m_s(-1.0, 2.0) < 0  # too low: climb (negative down)
+    assert altitude_hold_down_m_s(-3.0, 2.0) > 0
+    wc = WideCast(WideCastConfig(leg_s=2.0, growth=2.0, speed_m_s=1.0), 0.0)
+    # Wind to the north: crosswind is east/west; legs end at 1, 1+4, 5+8 s.
+    assert wc.velocity(0.5, (1.0, 0.0))[1] == pytest.approx(1.0)
+    assert wc.velocity(1.5, (1.0, 0.0))[1] == pytest.approx(-1.0)
+    assert wc.velocity(5.5, (1.0, 0.0))[1] == pytest.approx(1.0)
+    assert Action("rtl") is Action.RTL and Arrival().window_s > 0
