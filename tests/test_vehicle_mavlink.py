@@ -1,0 +1,252 @@
+"""The pymavlink backend against a minimal scripted autopilot on loopback: heartbeat
+decoding (PX4 / ArduPilot), wind sign conventions, odour, the vehicle-time setpoint stream,
+offboard entry and not fighting a mode change. The scripted autopilot runs its clock at a
+speed factor, so these also check that the stream keeps up in *vehicle* time."""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from plume_pilot.vehicle.base import Autopilot, CommandRejected, Mode  # noqa: E402
+from plume_pilot.vehicle.mavlink import (  # noqa: E402
+    MavlinkVehicle,
+    copter_mode,
+    normalize_url,
+    px4_mode,
+    wind_from_ardupilot,
+)
+
+ml = mavutil.mavlink
+PX4_LOITER = (4 << 16) | (3 << 24)
+PX4_OFFBOARD = 6 << 16
+PX4_POSCTL = 3 << 16
+
+
+class MiniAutopilot:
+    """Just enough of an autopilot: telemetry at sim-time rates, ACKs, OFFBOARD needing a
+    > 2 Hz stream, records every setpoint with the sim time it arrived."""
+
+    def __init__(self, port: int, flavour: str = "px4", speed: float = 5.0) -> None:
+        self.flavour, self.speed = flavour, speed
+        self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                               source_component=1, dialect="ardupilotmega")
+        self.custom_mode = PX4_LOITER if flavour == "px4" else 5
+        self.armed = False
+        self.setpoints: list[tuple[float, object]] = []
+        self.commands: list[tuple[float, int]] = []
+        self.wind_x, self.wind_y = 1.5, -0.5        # PX4 WIND_COV
+        self.wind_from_deg, self.wind_speed = 90.0, 2.0  # ArduPilot WIND
+        self.odour = 0.25
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._th = threading.Thread(target=self._loop, daemon=True)
+
+    def t(self) -> float:
+        return (time.monotonic() - self._t0) * self.speed
+
+    def start(self) -> MiniAutopilot:
+        self._th.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._th.join(2)
+        self.conn.close()
+
+    def _loop(self) -> None:
+        nxt = {"hb": 0.0, "pos": 0.0, "wind": 0.0, "odour": 0.0}
+        px4 = self.flavour == "px4"
+        while not self._stop.is_set():
+            t = self.t()
+            ms = int(t * 1000)
+            m = self.conn.mav
+            if t >= nxt["hb"]:
+                m.heartbeat_send(ml.MAV_TYPE_QUADROTOR,
+                                 ml.MAV_AUTOPILOT_PX4 if px4 else ml.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                 ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                                 | (ml.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0),
+                                 self.custom_mode, ml.MAV_STATE_ACTIVE)
+                nxt["hb"] = t + 1.0
+            if t >= nxt["pos"]:
+                m.local_position_ned_send(ms, 1.0, 2.0, -3.0, 0.1, 0.0, 0.0)
+                m.extended_sys_state_send(0, 2 if self.armed else 1)
+                m.sys_status_send(0, 0, 0, 0, 12000, 0, 87, 0, 0, 0, 0, 0, 0)
+                nxt["pos"] = t + 0.05
+            if t >= nxt["wind"]:
+                if px4:
+                    m.wind_cov_send(int(t * 1e6), self.wind_x, self.wind_y, 0, 0, 0, 0, 0, 0)
+                else:
+                    m.wind_send(self.wind_from_deg, self.wind_speed, 0)
+                nxt["wind"] = t + 0.2
+            if t >= nxt["odour"]:
+                m.named_value_float_send(ms, b"ODOR", self.odour)
+                nxt["odour"] = t + 0.05
+            while True:
+                msg = self.conn.recv_match(blocking=False)
+                if msg is None:
+                    break
+                self._on(msg, t)
+            time.sleep(0.001)
+
+    def _recent_rate(self, t: float) -> int:
+        return sum(1 for ts, _ in self.setpoints if ts > t - 0.5)
+
+    def _on(self, msg, t: float) -> None:
+        typ = msg.get_type()
+        if typ == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoints.append((t, msg))
+        elif typ == "COMMAND_LONG":
+            self.commands.append((t, msg.command))
+            res = ml.MAV_RESULT_ACCEPTED
+            if msg.command == ml.MAV_CMD_DO_SET_MODE:
+                if self.flavour == "px4":
+                    new = (int(msg.param2) << 16) | (int(msg.param3) << 24)
+                    if int(msg.param2) == 6 and self._recent_rate(t) < 2:  # > 2 Hz over 0.5 s
+                        res = ml.MAV_RESULT_DENIED
+                else:
+                    new = int(msg.param2)
+                if res == ml.MAV_RESULT_ACCEPTED:
+                    self.custom_mode = new
+            elif msg.command == ml.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = msg.param1 == 1
+            elif msg.command == ml.MAV_CMD_SET_MESSAGE_INTERVAL:
+                pass
+            else:
+                res = ml.MAV_RESULT_UNSUPPORTED
+            self.conn.mav.command_ack_send(msg.command, res)
+
+
+def wait_for(cond, timeout_s: float = 10.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+@pytest.fixture
+def link(tmp_path, request):
+    flavour = getattr(request, "param", "px4")
+    v = MavlinkVehicle("udpin:127.0.0.1:0", tlog=tmp_path / "t.tlog")
+    port = v.open()
+    ap = MiniAutopilot(port, flavour).start()
+    try:
+        v.connect(timeout_s=10)
+        yield v, ap, tmp_path / "t.tlog"
+    finally:
+        v.close()
+        ap.stop()
+
+
+def test_connection_strings():
+    assert normalize_url("udpin://0.0.0.0:14540") == "udpin:0.0.0.0:14540"
+    assert normalize_url("udp://:14540") == "udpin:0.0.0.0:14540"
+    assert normalize_url("udpout://127.0.0.1:14550") == "udpout:127.0.0.1:14550"
+    assert normalize_url("tcp://127.0.0.1:5760") == "tcp:127.0.0.1:5760"
+    assert normalize_url("udpin:0.0.0.0:14540") == "udpin:0.0.0.0:14540"
+    with pytest.raises(ValueError):
+        normalize_url("bogus://x:1")
+
+
+def test_mode_and_wind_decoding():
+    assert px4_mode(PX4_LOITER)[0] is Mode.HOLD
+    assert px4_mode(PX4_OFFBOARD) == (Mode.OFFBOARD, "OFFBOARD")
+    assert px4_mode(PX4_POSCTL) == (Mode.MANUAL, "POSCTL")
+    assert px4_mode((4 << 16) | (6 << 24)) == (Mode.LAND, "AUTO.LAND")
+    assert copter_mode(4) == (Mode.OFFBOARD, "GUIDED")
+    assert copter_mode(5)[0] is Mode.HOLD and copter_mode(2)[0] is Mode.MANUAL
+    # From the west (270 deg) the air moves east; from the north it moves south.
+    n, e = wind_from_ardupilot(270.0, 3.0)
+    assert n == pytest.approx(0.0, abs=1e-9) and e == pytest.approx(3.0)
+    n, e = wind_from_ardupilot(0.0, 2.0)
+    assert n == pytest.approx(-2.0) and e == pytest.approx(0.0, abs=1e-9)
+
+
+def test_px4_telemetry(link):
+    v, ap, _ = link
+    assert wait_for(lambda: v.telemetry().odour is not None and v.telemetry().wind_ned_m_s is not None)
+    tel = v.telemetry()
+    assert v.autopilot is Autopilot.PX4
+    assert tel.mode is Mode.HOLD and tel.mode_name == "AUTO.LOITER" and not tel.armed
+    assert tel.position_ned_m == pytest.approx((1.0, 2.0, -3.0))
+    assert tel.wind_ned_m_s == pytest.approx((1.5, -0.5))  # WIND_COV is already "to" N, E
+    assert tel.odour == pytest.approx(0.25)
+    assert tel.battery_pct == 87
+    # Vehicle time tracks the autopilot's clock, not the wall clock (speed 5).
+    assert abs(tel.t_s - ap.t()) < 0.5
+    assert wait_for(lambda: v.clock.ratio > 3.0)
+
+
+@pytest.mark.parametrize("link", ["ardupilot"], indirect=True)
+def test_ardupilot_wind_sign_and_guided(link):
+    v, ap, _ = link
+    assert wait_for(lambda: v.telemetry().wind_ned_m_s is not None)
+    assert v.autopilot is Autopilot.ARDUPILOT
+    # WIND direction 90 = from the east, so the air moves west.
+    n, e = v.telemetry().wind_ned_m_s
+    assert n == pytest.approx(0.0, abs=1e-6) and e == pytest.approx(-2.0)
+    v.arm()  # ArduPilot: switches to GUIDED first
+    assert ap.custom_mode == 4 and ap.armed
+    v.start_offboard()
+    assert v.telemetry().mode is Mode.OFFBOARD
+
+
+def test_px4_offboard_streams_first_and_keeps_rate(link):
+    v, ap, tlog = link
+    v.set_velocity(0.5, -0.25, 0.1)
+    v.start_offboard()
+    t_mode = next(t for t, c in ap.commands if c == ml.MAV_CMD_DO_SET_MODE)
+    assert ap.custom_mode == PX4_OFFBOARD
+    assert sum(1 for t, _ in ap.setpoints if t < t_mode) >= 3, "OFFBOARD asked before streaming"
+    t0 = ap.t()
+    assert wait_for(lambda: ap.t() > t0 + 3.0)
+    sp = [(t, m) for t, m in ap.setpoints if t0 <= t <= t0 + 3.0]
+    # >= 10 Hz in vehicle time (the backend aims at 20), every second of it.
+    for k in range(3):
+        assert sum(1 for t, _ in sp if t0 + k <= t < t0 + k + 1) >= 10
+    for t, m in sp:
+        assert (m.vx, m.vy, m.vz) == pytest.approx((0.5, -0.25, 0.1))
+        assert m.type_mask & 0b111 == 0b111 and not m.type_mask & 0b111000  # velocity only
+        assert m.coordinate_frame == ml.MAV_FRAME_LOCAL_NED
+        # Stamped with the newest vehicle time seen: never ahead of the autopilot, not stale.
+        assert t - 0.3 <= m.time_boot_ms / 1000.0 <= t + 1e-3
+    stats = v.stream_stats()
+    assert stats["mean_rate_hz"] >= 15 and stats["commands"]
+    v.close()
+    log = mavutil.mavlink_connection(str(tlog))
+    types = set()
+    while (m := log.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG",
+            "COMMAND_ACK", "NAMED_VALUE_FLOAT"} <= types
+
+
+def test_mode_taken_over_stops_stream(link):
+    v, ap, _ = link
+    v.start_offboard()
+    assert wait_for(lambda: len(ap.setpoints) > 20)
+    ap.custom_mode = PX4_POSCTL  # the RC pilot switches to Position
+    assert wait_for(lambda: v.telemetry().mode is Mode.MANUAL)
+    assert v.external_mode_change is not None and v.external_mode_change[1] == "POSCTL"
+    n = len(ap.setpoints)
+    t = ap.t()
+    assert wait_for(lambda: ap.t() > t + 2.0)
+    assert len(ap.setpoints) <= n + 1, "kept streaming after a takeover"
+    assert ap.custom_mode == PX4_POSCTL
+
+
+def test_rejected_command_raises(link):
+    v, ap, _ = link
+    with pytest.raises(CommandRejected) as e:
+        v._command("bogus", 31999)
+    assert e.value.result == "UNSUPPORTED"
+    assert not math.isnan(v.telemetry().t_s)
