@@ -1,0 +1,28 @@
+# Default SITL world: the project's single parameter set (sim.config.WorldConfig defaults),
+# wind from the west (blowing to the east), source 2 m above the ground at the origin,
+# vehicle on the ground 20 m downwind. Keys: sim/sitl/README.md.
+world:
+  wind:
+    mean_speed_m_s: 1.0
+    turbulence_intensity: 0.15
+    gust_amplitude: 0.0
+    meander_amplitude_m_s: 0.0
+  plume:
+    source_height_m: 2.0
+  dt_s: 0.05
+wind_from_deg: 270            # compass direction the mean wind comes FROM
+source_ned_m: [0.0, 0.0, -2.0]
+home: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
+vehicle_start_ned_m: [0.0, 20.0, 0.0]
+vehicle_start_yaw_deg: 270    # nose into the wind
+radii_m: [0.5, 1.0]
+vehicle:
+  max_speed_m_s: 5.0
+  max_accel_m_s2: 3.0
+  velocity_tau_s: 0.3
+  takeoff_alt_m: 2.0
+  takeoff_speed_m_s: 1.0
+  land_speed_m_s: 0.7
+sensors: {odor_rate_hz: 20, wind_rate_hz: 5, wind_noise_m_s: 0.05, wind_smoothing_tau_s: 1.0}
+battery: {start_pct: 100, drain_pct_per_s: 0.05, low_pct: 20}
+faults: {}

@@ -1,0 +1,20 @@
+"""SITL autopilot stand-in: a MAVLink vehicle and odour sensor fed by sim.wind/sim.plume.
+
+``Autopilot`` is the sans-I/O core (``handle(msg)``, ``step(dt_s)``); ``sim.sitl.runner``
+puts it on UDP sockets with a sim clock (``--speed``/``--lockstep``).
+"""
+
+from sim.sitl.autopilot import Autopilot
+from sim.sitl.scenario import (
+    BatteryParams,
+    FaultParams,
+    HomeParams,
+    LinkDrop,
+    ModeTakeover,
+    Scenario,
+    SensorParams,
+    VehicleParams,
+)
+
+__all__ = ["Autopilot", "BatteryParams", "FaultParams", "HomeParams", "LinkDrop", "ModeTakeover",
+           "Scenario", "SensorParams", "VehicleParams"]

@@ -1,0 +1,172 @@
+"""Byte-level MAVLink: a robust parser you feed bytes (garbage never raises) with optional
+MAVLink 2 signing, and UDP endpoints in pymavlink's URL syntax.
+
+Signing: with a key, every incoming frame must carry a valid signature with a timestamp
+newer than the last one seen on its (link, system, component) stream; anything else is
+dropped and counted (``rejected_signature``). Outgoing frames are signed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import socket
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+# MAVLink signing timestamps: units of 10 us since 2015-01-01 00:00 UTC.
+_SIGNING_EPOCH_S = 1420070400
+
+
+def signing_timestamp_now() -> int:
+    """Initial outgoing signing timestamp (the protocol ties it to real time)."""
+    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """32-byte signing key = SHA-256 of the passphrase (as MAVProxy's ``signing setup``)."""
+    return hashlib.sha256(passphrase.encode()).digest()
+
+
+class _Parser(mavlink.MAVLink):
+    """pymavlink's parser, robust, with a signature check that verifies before it trusts
+    the timestamp (pymavlink records a forged timestamp before checking the hash, which
+    would let one forged frame lock out the real sender)."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        key = self.signing.secret_key
+        h = hashlib.new("sha256")
+        h.update(key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], srcSystem, srcComponent)
+        last = self.signing.stream_timestamps.get(stream_key)
+        if last is not None and timestamp <= last:
+            return False  # replay
+        if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
+            return False  # new stream far in the past
+        self.signing.stream_timestamps[stream_key] = timestamp
+        self.signing.timestamp = max(self.signing.timestamp, timestamp)
+        return True
+
+
+class Codec:
+    """Decode bytes into messages; counts what it drops. One per link (parser state)."""
+
+    def __init__(self, signing_key: bytes | None = None) -> None:
+        self.parser = _Parser(None, 0, 0)
+        self.parser.robust_parsing = True
+        if signing_key is not None:
+            self.parser.signing.secret_key = signing_key
+            self.parser.signing.timestamp = signing_timestamp_now()
+        self.counters = {"frames": 0, "bad_frames": 0, "rejected_signature": 0}
+
+    def feed(self, data: bytes) -> list:
+        """All complete, valid messages in ``data`` (plus earlier partial bytes)."""
+        out = []
+        try:
+            msgs = self.parser.parse_buffer(data) or []
+        except Exception:  # noqa: BLE001 - a parser bug must not take the vehicle down
+            self.parser.buf = bytearray()
+            self.parser.buf_index = 0
+            self.parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+            self.counters["bad_frames"] += 1
+            return out
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                if "signature" in str(getattr(m, "reason", "")):
+                    self.counters["rejected_signature"] += 1
+                else:
+                    self.counters["bad_frames"] += 1
+                continue
+            self.counters["frames"] += 1
+            out.append(m)
+        return out
+
+
+class Packer:
+    """Encode outgoing messages as system 1 / component 1, signed if a key is given."""
+
+    def __init__(self, src_system: int, src_component: int, signing_key: bytes | None = None,
+                 link_id: int = 0) -> None:
+        self.mav = mavlink.MAVLink(None, src_system, src_component)
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = link_id
+            self.mav.signing.timestamp = signing_timestamp_now()
+        self.count = 0
+
+    def pack(self, msg) -> bytes:
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.count += 1
+        return buf
+
+
+class UdpEndpoint:
+    """``udpout:HOST:PORT`` (send to a fixed address, take replies from anyone) or
+    ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (bind, reply to the latest sender)."""
+
+    def __init__(self, url: str, signing_key: bytes | None = None) -> None:
+        kind, host, port = parse_url(url)
+        self.url = url
+        self.kind = kind
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.codec = Codec(signing_key)
+        self.peer: tuple[str, int] | None = None
+        if kind == "udpout":
+            self.peer = (host, port)
+        else:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.bind((host, port))
+        self.tx_errors = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self) -> list:
+        """Decode everything waiting on the socket (non-blocking)."""
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError:
+                return out
+            if self.kind != "udpout":
+                self.peer = addr
+            out.extend(self.codec.feed(data))
+
+    def send(self, buf: bytes) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(buf, self.peer)
+        except OSError:
+            self.tx_errors += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def parse_url(url: str) -> tuple[str, str, int]:
+    """('udpout'|'udpin', host, port) from a pymavlink-style URL; ValueError if malformed."""
+    kind, sep, rest = url.partition(":")
+    if not sep or kind not in ("udpout", "udpin", "udp"):
+        raise ValueError(f"{url!r}: only udpout:HOST:PORT, udpin:HOST:PORT, udp:HOST:PORT supported")
+    host, sep, port_s = rest.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{url!r}: expected HOST:PORT after '{kind}:'")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ValueError(f"{url!r}: port {port_s!r} is not a number") from None
+    if not 0 <= port <= 65535 or (kind == "udpout" and port == 0):
+        raise ValueError(f"{url!r}: port {port} out of range")
+    return ("udpout" if kind == "udpout" else "udpin"), host, port

@@ -1,0 +1,110 @@
+"""Autopilot parameters (the PARAM protocol), with their ranges and SI meaning.
+
+Names and units are the flavour's own (PX4: SI; ArduPilot: cm, cm/s), so clients can use
+what they already know. All are sent as MAV_PARAM_TYPE_REAL32. The kinematics read the SI
+attributes (``max_speed_m_s`` ...), recomputed whenever a parameter is set.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from sim.sitl.modes import PX4
+from sim.sitl.scenario import Scenario
+
+
+@dataclass
+class _Spec:
+    value: float
+    lo: float
+    hi: float
+    # value * scale = SI quantity named ``attr`` (None: used directly by name).
+    attr: str | None = None
+    scale: float = 1.0
+
+
+class ParamTable:
+    def __init__(self, specs: dict[str, _Spec], fixed: dict[str, float]) -> None:
+        self._specs = specs
+        self._names = list(specs)
+        self._index = {n: i for i, n in enumerate(self._names)}
+        # SI values not exposed as parameters in this flavour.
+        self._fixed = fixed
+        self._derive()
+
+    def _derive(self) -> None:
+        for k, v in self._fixed.items():
+            setattr(self, k, v)
+        for s in self._specs.values():
+            if s.attr is not None:
+                setattr(self, s.attr, s.value * s.scale)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._specs
+
+    def __getitem__(self, name: str) -> float:
+        return self._specs[name].value
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def names(self) -> list[str]:
+        return list(self._names)
+
+    def index(self, name: str) -> int:
+        return self._index[name]
+
+    def name_at(self, i: int) -> str | None:
+        return self._names[i] if 0 <= i < len(self._names) else None
+
+    def set(self, name: str, value: float) -> tuple[bool, str]:
+        """Set ``name``; refuses non-finite and out-of-range values (state unchanged)."""
+        s = self._specs[name]
+        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+            return False, "not a finite number"
+        if not s.lo <= value <= s.hi:
+            return False, f"out of range [{s.lo:g}, {s.hi:g}]"
+        s.value = float(value)
+        self._derive()
+        return True, ""
+
+
+def build_params(flavour: str, sc: Scenario) -> ParamTable:
+    v = sc.vehicle
+    fixed = {"velocity_tau_s": v.velocity_tau_s, "position_tau_s": v.position_tau_s}
+    if flavour == PX4:
+        specs = {
+            "MIS_TAKEOFF_ALT": _Spec(v.takeoff_alt_m, 0.3, 120.0),
+            "COM_OF_LOSS_T": _Spec(1.0, 0.0, 60.0),
+            "COM_DISARM_PRFLT": _Spec(10.0, -1.0, 20.0),
+            "COM_DISARM_LAND": _Spec(2.0, -1.0, 20.0),
+            "MPC_XY_VEL_MAX": _Spec(v.max_speed_m_s, 0.1, 20.0, "max_speed_m_s"),
+            "MPC_Z_VEL_MAX_UP": _Spec(v.max_climb_m_s, 0.1, 8.0, "max_climb_m_s"),
+            "MPC_Z_VEL_MAX_DN": _Spec(v.max_descent_m_s, 0.1, 4.0, "max_descent_m_s"),
+            "MPC_ACC_HOR": _Spec(v.max_accel_m_s2, 0.1, 15.0, "max_accel_m_s2"),
+            "MPC_TKO_SPEED": _Spec(v.takeoff_speed_m_s, 0.1, 5.0, "takeoff_speed_m_s"),
+            "MPC_LAND_SPEED": _Spec(v.land_speed_m_s, 0.1, 4.0, "land_speed_m_s"),
+            "RTL_RETURN_ALT": _Spec(v.rtl_alt_m, 0.0, 150.0, "rtl_alt_m"),
+            "MPC_YAWRAUTO_MAX": _Spec(v.max_yaw_rate_deg_s, 1.0, 360.0, "max_yaw_rate_deg_s"),
+        }
+    else:
+        specs = {
+            "GUID_TIMEOUT": _Spec(3.0, 0.1, 5.0),
+            "PILOT_TKOFF_ALT": _Spec(v.takeoff_alt_m * 100, 0.0, 1000.0),
+            "WPNAV_SPEED": _Spec(v.max_speed_m_s * 100, 20.0, 2000.0, "max_speed_m_s", 0.01),
+            "WPNAV_SPEED_UP": _Spec(v.max_climb_m_s * 100, 10.0, 1000.0, "max_climb_m_s", 0.01),
+            "WPNAV_SPEED_DN": _Spec(v.max_descent_m_s * 100, 10.0, 500.0, "max_descent_m_s", 0.01),
+            "WPNAV_ACCEL": _Spec(v.max_accel_m_s2 * 100, 50.0, 1500.0, "max_accel_m_s2", 0.01),
+            "LAND_SPEED": _Spec(v.land_speed_m_s * 100, 30.0, 200.0, "land_speed_m_s", 0.01),
+            "RTL_ALT": _Spec(v.rtl_alt_m * 100, 30.0, 300000.0, "rtl_alt_m", 0.01),
+            "DISARM_DELAY": _Spec(10.0, 0.0, 127.0),
+            "ATC_RATE_Y_MAX": _Spec(v.max_yaw_rate_deg_s, 1.0, 1080.0, "max_yaw_rate_deg_s"),
+        }
+        fixed["takeoff_speed_m_s"] = v.takeoff_speed_m_s
+    for name, s in specs.items():
+        if not s.lo <= s.value <= s.hi:
+            # Scenario values beyond a parameter's range: widen the range rather than lie.
+            s.lo, s.hi = min(s.lo, s.value), max(s.hi, s.value)
+        assert len(name) <= 16, name
+    return ParamTable(specs, fixed)

@@ -1,0 +1,207 @@
+"""SITL scenario: the world, where the vehicle starts, its limits, its sensors, faults.
+
+Plain frozen dataclasses with validation; ``plume_pilot.sitl_cli`` loads them from YAML with
+``plume_pilot.dataconf`` (sim/ itself never imports plume_pilot). Units in names, sim time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from sim.config import WorldConfig
+from sim.errors import ParameterError
+
+
+def _finite(name: str, v: float, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False) -> None:
+    if not (isinstance(v, (int, float)) and math.isfinite(v)):
+        raise ParameterError(name, f"must be a finite number, got {v!r}")
+    if lo is not None and (v <= lo if lo_open else v < lo):
+        raise ParameterError(name, f"must be {'>' if lo_open else '>='} {lo}, got {v}")
+    if hi is not None and v > hi:
+        raise ParameterError(name, f"must be <= {hi}, got {v}")
+
+
+@dataclass(frozen=True)
+class HomeParams:
+    """Geodetic origin of local NED (the take-off point on the ground)."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+    def __post_init__(self) -> None:
+        _finite("lat_deg", self.lat_deg, -89.9, 89.9)
+        _finite("lon_deg", self.lon_deg, -180.0, 180.0)
+        _finite("alt_m", self.alt_m, -500.0, 9000.0)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Multicopter limits and response. Velocity follows its target with a first-order lag
+    ``velocity_tau_s``, acceleration clipped to ``max_accel_m_s2``."""
+
+    max_speed_m_s: float = 5.0
+    max_climb_m_s: float = 2.0
+    max_descent_m_s: float = 1.5
+    max_accel_m_s2: float = 3.0
+    velocity_tau_s: float = 0.3
+    # Position hold / position setpoints: v = (p_target - p) / position_tau_s, clipped.
+    position_tau_s: float = 1.0
+    max_yaw_rate_deg_s: float = 90.0
+    takeoff_alt_m: float = 2.5
+    takeoff_speed_m_s: float = 1.0
+    land_speed_m_s: float = 0.7
+    rtl_alt_m: float = 5.0
+    # Estimator converging after boot: arming refused before this (sim s).
+    prearm_delay_s: float = 1.5
+    mass_kg: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed_m_s", "max_climb_m_s", "max_descent_m_s", "max_accel_m_s2",
+                     "velocity_tau_s", "position_tau_s", "max_yaw_rate_deg_s", "takeoff_alt_m",
+                     "takeoff_speed_m_s", "land_speed_m_s", "rtl_alt_m", "mass_kg"):
+            _finite(name, getattr(self, name), 0.0, lo_open=True)
+        _finite("prearm_delay_s", self.prearm_delay_s, 0.0)
+        if self.takeoff_speed_m_s > self.max_climb_m_s:
+            raise ParameterError("takeoff_speed_m_s", "must not exceed max_climb_m_s")
+        if self.land_speed_m_s > self.max_descent_m_s:
+            raise ParameterError("land_speed_m_s", "must not exceed max_descent_m_s")
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Sensor streams. The wind estimate is a low-pass (``wind_smoothing_tau_s``) of the wind
+    at the vehicle plus white noise of ``wind_noise_m_s`` per component and sample."""
+
+    odor_rate_hz: float = 20.0
+    wind_rate_hz: float = 5.0
+    wind_noise_m_s: float = 0.05
+    wind_smoothing_tau_s: float = 1.0
+    # Odour sensor height above the vehicle's reference point, m (0: at the vehicle).
+    odor_height_offset_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("odor_rate_hz", self.odor_rate_hz, 0.0, 200.0, lo_open=True)
+        _finite("wind_rate_hz", self.wind_rate_hz, 0.0, 100.0, lo_open=True)
+        _finite("wind_noise_m_s", self.wind_noise_m_s, 0.0)
+        _finite("wind_smoothing_tau_s", self.wind_smoothing_tau_s, 0.0)
+        _finite("odor_height_offset_m", self.odor_height_offset_m, -10.0, 10.0)
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    start_pct: float = 100.0
+    # Drain while armed, % per sim second.
+    drain_pct_per_s: float = 0.05
+    low_pct: float = 20.0
+    # At or below this the vehicle lands (failsafe "battery_critical").
+    critical_pct: float = 5.0
+    voltage_full_v: float = 16.8
+    voltage_empty_v: float = 13.2
+
+    def __post_init__(self) -> None:
+        _finite("start_pct", self.start_pct, 0.0, 100.0)
+        _finite("drain_pct_per_s", self.drain_pct_per_s, 0.0)
+        _finite("low_pct", self.low_pct, 0.0, 100.0)
+        _finite("critical_pct", self.critical_pct, 0.0, 100.0)
+        if self.critical_pct > self.low_pct:
+            raise ParameterError("critical_pct", "must not exceed low_pct")
+        _finite("voltage_full_v", self.voltage_full_v, 0.0, lo_open=True)
+        _finite("voltage_empty_v", self.voltage_empty_v, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class LinkDrop:
+    """Drop all traffic both ways during [start_s, start_s + duration_s)."""
+
+    start_s: float
+    duration_s: float
+
+    def __post_init__(self) -> None:
+        _finite("start_s", self.start_s, 0.0)
+        _finite("duration_s", self.duration_s, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ModeTakeover:
+    """At ``at_s`` the mode is switched as if the RC pilot took over."""
+
+    at_s: float
+    mode: str = "LOITER"
+
+    def __post_init__(self) -> None:
+        _finite("at_s", self.at_s, 0.0)
+        if self.mode not in ("POSCTL", "LOITER", "ALTCTL", "BRAKE", "LAND", "RTL"):
+            raise ParameterError(
+                "mode", f"must be POSCTL, LOITER, ALTCTL, BRAKE, LAND or RTL, got {self.mode!r}")
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    odor_silent_after_s: float | None = None
+    wind_silent_after_s: float | None = None
+    link_drop: LinkDrop | None = None
+    refuse_offboard: bool = False
+    deny_arming: bool = False
+    mode_takeover: ModeTakeover | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("odor_silent_after_s", "wind_silent_after_s"):
+            v = getattr(self, name)
+            if v is not None:
+                _finite(name, v, 0.0)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One SITL world. ``wind_from_deg``: compass direction the mean wind comes FROM.
+    ``source_ned_m``: source in local NED; its height is ``world.plume.source_height_m`` (give
+    down = 0 or down = -source_height_m)."""
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    wind_from_deg: float = 270.0
+    source_ned_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    home: HomeParams = field(default_factory=HomeParams)
+    vehicle_start_ned_m: list[float] = field(default_factory=lambda: [20.0, 0.0, 0.0])
+    vehicle_start_yaw_deg: float = 0.0
+    radii_m: list[float] = field(default_factory=lambda: [0.5, 1.0])
+    vehicle: VehicleParams = field(default_factory=VehicleParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+    battery: BatteryParams = field(default_factory=BatteryParams)
+    faults: FaultParams = field(default_factory=FaultParams)
+    # Physics / timer step of the autopilot, sim s (the plume steps at world.dt_s).
+    step_s: float = 0.01
+    truth_rate_hz: float = 4.0
+    # Gust schedule horizon of the wind model, sim s.
+    duration_hint_s: float = 1800.0
+
+    def __post_init__(self) -> None:
+        _finite("wind_from_deg", self.wind_from_deg, -360.0, 360.0)
+        if len(self.source_ned_m) not in (2, 3):
+            raise ParameterError("source_ned_m", "must be [north, east] or [north, east, down]")
+        for i, v in enumerate(self.source_ned_m):
+            _finite(f"source_ned_m[{i}]", v)
+        if len(self.source_ned_m) == 3:
+            d = float(self.source_ned_m[2])
+            h = self.world.plume.source_height_m
+            if d != 0.0 and abs(d + h) > 1e-9:
+                raise ParameterError(
+                    "source_ned_m", f"down must be 0 or -world.plume.source_height_m ({-h}), got {d}")
+        if len(self.vehicle_start_ned_m) != 3:
+            raise ParameterError("vehicle_start_ned_m", "must be [north, east, down]")
+        for i, v in enumerate(self.vehicle_start_ned_m):
+            _finite(f"vehicle_start_ned_m[{i}]", v)
+        if self.vehicle_start_ned_m[2] > 0:
+            raise ParameterError("vehicle_start_ned_m", "down must be <= 0 (ground is down = 0)")
+        _finite("vehicle_start_yaw_deg", self.vehicle_start_yaw_deg, -360.0, 360.0)
+        if not self.radii_m:
+            raise ParameterError("radii_m", "need at least one radius")
+        for i, r in enumerate(self.radii_m):
+            _finite(f"radii_m[{i}]", r, 0.0, lo_open=True)
+        _finite("step_s", self.step_s, 0.001, 0.05)
+        if self.step_s > self.world.dt_s + 1e-12:
+            raise ParameterError("step_s", f"must not exceed world.dt_s ({self.world.dt_s})")
+        _finite("truth_rate_hz", self.truth_rate_hz, 0.0, 100.0, lo_open=True)
+        _finite("duration_hint_s", self.duration_hint_s, 0.0, lo_open=True)
