@@ -1,0 +1,45 @@
+# A field mission for plume-pilot fly: every key, with its default reasoning.
+# Local NED metres and vehicle-time seconds throughout.
+name: example
+takeoff_altitude_m: 2.0          # climb here after arming (AUTO.TAKEOFF / GUIDED takeoff)
+search_altitude_m: 2.0           # the navigator flies here (odour sensor at source height)
+# Optional waypoint (local NED of the autopilot) flown to before searching, e.g.
+# transit: {north_m: 10.0, east_m: -5.0, speed_m_s: 1.0, tolerance_m: 0.5}
+transit: null
+strategy:
+  name: crossing_time            # or internal_counter (fixed counter-turn legs of counter_s)
+  ground_speed_m_s: 0.5
+  alpha_min_deg: 30.0            # cast angle to upwind, drawn uniformly in [min, max] per cycle
+  alpha_max_deg: 120.0
+  counter_s: 1.0                 # internal_counter only
+  odour_threshold: 0.0635        # detection: odour >= this (sensor units)
+  step_hz: 10.0                  # navigator rate (the setpoint stream runs at 20 Hz regardless)
+  seed: 0
+arrival:                         # the pilot cannot know the source: declare it from the odour
+  odour_level: 2.0               # >= this in at least min_fraction of the last window_s
+  window_s: 2.0
+  min_fraction: 0.5
+plume_lost:
+  after_s: 30.0                  # no detection for this long after the first one
+  action: wide_cast              # hold | land | rtl | wide_cast
+  wide_cast: {leg_s: 4.0, growth: 1.5, speed_m_s: 0.5, max_s: 60.0, then: rtl}
+max_mission_time_s: 300.0
+geofence:                        # cylinder around center_ned_m (null: the take-off point)
+  radius_m: 50.0
+  center_ned_m: null
+  max_altitude_m: 20.0
+  margin_m: 1.0                  # setpoints stop the vehicle this far inside
+  brake_time_s: 1.0
+  action: rtl
+battery: {low_pct: 25.0, action: rtl}
+failsafes:
+  odour_stale_s: 1.0             # older odour -> no detection (warned once)
+  wind_stale_s: 2.0              # older / implausible wind -> hover in place
+  max_wind_m_s: 20.0
+  link_timeout_s: 3.0            # no heartbeat this long -> stop commanding
+  link_restore_wait_s: 60.0      # then give up (exit 3)
+  on_link_restored: resume       # resume | hold | land | rtl | exit
+  arm_timeout_s: 20.0
+  takeoff_timeout_s: 30.0
+  land_timeout_s: 60.0
+end_action: land                 # after arrival or max time: land | rtl | hold

@@ -1,0 +1,75 @@
+"""Mission files: every shipped one loads; bad ones are refused before connecting, naming
+the file, the key and the reason, with exit code 2."""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+
+import pytest
+
+from plume_pilot.cli import main
+from plume_pilot.dataconf import ConfigError
+from plume_pilot.mission import Action, load_mission
+
+MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+
+@pytest.mark.parametrize("path", sorted(MISSIONS.glob("*.yaml")), ids=lambda p: p.name)
+def test_shipped_missions_load(path):
+    m = load_mission(path)
+    assert m.search_altitude_m > 0 and isinstance(m.end_action, Action)
+
+
+BAD = [
+    ("unknown key", "strategy:\n  ground_sped_m_s: 1.0\n", "strategy.ground_sped_m_s", "unknown key"),
+    ("wrong type", "max_mission_time_s: soon\n", "max_mission_time_s", "must be a number"),
+    ("impossible value", "arrival:\n  min_fraction: 1.5\n", "arrival.min_fraction", "(0, 1]"),
+    ("bad enum", "end_action: crash\n", "end_action", "must be one of"),
+    ("alpha order", "strategy:\n  alpha_min_deg: 90\n  alpha_max_deg: 30\n", "strategy.alpha_min_deg/alpha_max_deg",
+     "alpha_min <= alpha_max"),
+    ("above fence", "search_altitude_m: 50\n", "search_altitude_m", "geofence.max_altitude_m"),
+    ("negative speed", "strategy:\n  ground_speed_m_s: -1\n", "strategy.ground_speed_m_s", "> 0"),
+]
+
+
+@pytest.mark.parametrize("name,text,key,reason", BAD, ids=[b[0] for b in BAD])
+def test_bad_mission_refused_before_connecting(tmp_path, capsys, name, text, key, reason):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_mission(f)
+    assert e.value.key == key and reason in e.value.reason
+    # Hold the port ourselves: had fly tried to connect, binding would fail (exit 3).
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    try:
+        port = s.getsockname()[1]
+        rc = main(["fly", "--mission", str(f), "--connect", f"udpin:127.0.0.1:{port}",
+                   "--log", str(tmp_path / "logs"), "--timeout", "1"])
+    finally:
+        s.close()
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert str(f) in err and key in err and reason in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "logs").exists()
+
+
+def test_missing_file_and_bad_url(tmp_path, capsys):
+    assert main(["fly", "--mission", str(tmp_path / "nope.yaml")]) == 2
+    assert "nope.yaml" in capsys.readouterr().err
+    assert main(["fly", "--connect", "carrier-pigeon://coop:1"]) == 2
+    assert "carrier-pigeon" in capsys.readouterr().err
+
+
+def test_connect_timeout_exit_3(tmp_path, capsys):
+    # Nobody sends to this port: no heartbeat within the timeout -> link failure.
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    rc = main(["fly", "--connect", f"udpin:127.0.0.1:{port}", "--log", str(tmp_path / "l"),
+               "--timeout", "0.5"])
+    assert rc == 3
+    assert "no autopilot heartbeat" in capsys.readouterr().err
