@@ -26,8 +26,8 @@ BAD = [
     ("wrong type", "max_mission_time_s: soon\n", "max_mission_time_s", "must be a number"),
     ("impossible value", "arrival:\n  min_fraction: 1.5\n", "arrival.min_fraction", "(0, 1]"),
     ("bad enum", "end_action: crash\n", "end_action", "must be one of"),
-    ("alpha order", "strategy:\n  alpha_min_deg: 90\n  alpha_max_deg: 30\n", "strategy.alpha_min_deg/alpha_max_deg",
-     "alpha_min <= alpha_max"),
+    ("alpha order", "strategy:\n  alpha_min_deg: 90\n  alpha_max_deg: 30\n",
+     "strategy.alpha_min_deg/alpha_max_deg", "alpha_min <= alpha_max"),
     ("above fence", "search_altitude_m: 50\n", "search_altitude_m", "geofence.max_altitude_m"),
     ("negative speed", "strategy:\n  ground_speed_m_s: -1\n", "strategy.ground_speed_m_s", "> 0"),
 ]
