@@ -1,0 +1,278 @@
+"""The Monte-Carlo runner: end to end, determinism across workers/batching, resume, bad files."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plume_pilot import cli
+from plume_pilot.experiment import (
+    ExperimentSpec,
+    StartRegion,
+    load_spec,
+    make_batches,
+    resolve_groups,
+    run_batch,
+    run_experiment,
+)
+from plume_pilot.metrics import flight_metrics
+from plume_pilot.navigation import Navigator, NavigatorParams, flier_seeds
+from sim.config import WorldConfig
+from sim.plume import PuffField, reference_detect
+from sim.wind import WindField
+
+SMALL = """\
+name: small
+sweep:
+  wind.turbulence_intensity: [0.05, 0.30]
+n_fields: 3
+fliers_per_field: 12
+radii_m: [0.15, 0.25]
+start: {x_min_m: 6.0, x_max_m: 12.0, y_half_width_m: 1.5}
+time_limit_s: 60.0
+fields_per_batch: 2
+seed: 7
+"""
+
+
+def _write(tmp_path: Path, text: str, name: str = "exp.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("small")
+    f = _write(d, SMALL)
+    assert cli.main(["experiment", str(f), "--out", str(d / "out"), "--workers", "1"]) == 0
+    return d / "out"
+
+
+def test_end_to_end_outputs_exist_and_counts_add_up(small_run: Path) -> None:
+    for name in ("flights.csv", "summary.json", "table1.md", "table1.csv", "REPRODUCTION.md",
+                 "fig2_velocity_field.png", "fig2_velocity_field.csv", "fig4_paths.png", "fig4_paths.csv",
+                 "fig5_success_vs_ti.png", "fig5_success_vs_ti.csv", "fig6_lateral_deviation_pdf.png",
+                 "fig6_lateral_deviation_pdf.csv"):
+        assert (small_run / name).stat().st_size > 0, name
+    rows = _rows(small_run / "flights.csv")
+    assert len(rows) == 2 * 3 * 12
+    # One row per (group, field, flier), no duplicates.
+    assert len({(r["group"], r["field"], r["flier"]) for r in rows}) == len(rows)
+    summary = json.loads((small_run / "summary.json").read_text())
+    assert summary["config"]["seed"] == 7
+    assert summary["config"]["experiment"]["sweep"] == {"wind.turbulence_intensity": [0.05, 0.30]}
+    assert len(summary["groups"]) == 2 * 2  # groups x radii
+    for e in summary["groups"]:
+        grp = [r for r in rows if int(r["group"]) == e["group"]]
+        started = [r for r in grp if r["started"] == "True"]
+        assert e["n_fliers"] == len(grp) == 36
+        assert e["n_flights"] + e["n_never_started"] == e["n_fliers"]
+        assert e["n_flights"] == len(started)
+        col = f"success_r{e['radius_m']:g}m"
+        n_ok = sum(r[col] == "True" for r in started)
+        assert e["n_success"] == n_ok
+        assert e["success_rate"] == pytest.approx(n_ok / len(started))
+        # Never-started fliers are not flights: they never succeed and have no metrics.
+        for r in grp:
+            if r["started"] == "False":
+                assert r[col] == "False" and r["crossed"] == "False" and r["t_start_s"] == "nan"
+        assert e["n_crossed"] + e["n_not_crossed_by_time_limit"] == e["n_flights"]
+        assert len(e["success_field_rates"]) <= 3
+        if len(e["success_field_rates"]) > 1:
+            assert e["success_sd"] == pytest.approx(np.std(e["success_field_rates"], ddof=1))
+    # The wide start region leaves low-TI fliers outside the plume: they must be counted.
+    low = next(e for e in summary["groups"] if e["params"]["wind.turbulence_intensity"] == 0.05)
+    assert low["n_never_started"] > 0
+    # Success at a larger radius can only be higher.
+    for g in (0, 1):
+        s = {e["radius_m"]: e["success_rate"] for e in summary["groups"] if e["group"] == g}
+        assert s[0.15] <= s[0.25]
+
+
+def test_table1_and_figure_csvs_parse(small_run: Path) -> None:
+    t = _rows(small_run / "table1.csv")
+    params = {r["parameter"] for r in t}
+    assert {"trajectory_length_m", "flight_time_s", "search_time_s", "lateral_deviation", "search_cycles",
+            "counter_turns"} <= params
+    assert {r["column"] for r in t} == {"0.05", "0.3"}
+    f5 = _rows(small_run / "fig5_success_vs_ti.csv")
+    assert len(f5) == 2 * 2
+    summary = json.loads((small_run / "summary.json").read_text())
+    for r in f5:
+        e = next(e for e in summary["groups"] if e["radius_m"] == float(r["radius_m"])
+                 and e["params"]["wind.turbulence_intensity"] == float(r["wind.turbulence_intensity"]))
+        assert float(r["success_rate"]) == pytest.approx(e["success_rate"])
+    md = (small_run / "REPRODUCTION.md").read_text()
+    assert "Table 1" in md and "9.68" in md  # the paper's value beside ours
+    assert "Success decreases with turbulence" in md
+
+
+def test_workers_and_batching_do_not_change_results(tmp_path: Path, small_run: Path) -> None:
+    f = _write(tmp_path, SMALL)
+    assert cli.main(["experiment", str(f), "--out", str(tmp_path / "w2"), "--workers", "2"]) == 0
+    assert (tmp_path / "w2" / "flights.csv").read_bytes() == (small_run / "flights.csv").read_bytes()
+    # Different batching (one field per batch) must not change a single number either.
+    f3 = _write(tmp_path, SMALL.replace("fields_per_batch: 2", "fields_per_batch: 1"), "b1.yaml")
+    assert cli.main(["experiment", str(f3), "--out", str(tmp_path / "b1"), "--workers", "2"]) == 0
+    a = _rows(tmp_path / "b1" / "flights.csv")
+    b = _rows(small_run / "flights.csv")
+    assert a == b
+
+
+def test_resume_after_interruption_equals_uninterrupted(tmp_path: Path, small_run: Path) -> None:
+    spec, groups = load_spec(_write(tmp_path, SMALL))
+    out = tmp_path / "int"
+    run_experiment(spec, groups, out, workers=1, stop_after_batches=2)
+    assert not (out / "summary.json").exists()
+    # Batches of group 0: fields (0, 1) and (2,): both kept, nothing of group 1.
+    rows = _rows(out / "flights.csv")
+    assert len(rows) == 3 * 12 and {r["group"] for r in rows} == {"0"}
+    # A kill in the middle of the append leaves a partial row behind: resume must drop it.
+    with open(out / "flights.csv", "a") as fh:
+        fh.write("small,1,0.3,2,123,4,7.5,0.1,Tr")
+    assert cli.main(["experiment", str(tmp_path / "exp.yaml"), "--out", str(out), "--workers", "2",
+                     "--resume"]) == 0
+    assert (out / "flights.csv").read_bytes() == (small_run / "flights.csv").read_bytes()
+    a = json.loads((out / "summary.json").read_text())
+    b = json.loads((small_run / "summary.json").read_text())
+    a.pop("wall_time_s")
+    b.pop("wall_time_s")
+    assert a == b
+
+
+def test_resume_refuses_another_seed(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    f = _write(tmp_path, SMALL.replace("n_fields: 3", "n_fields: 1"))
+    out = tmp_path / "o"
+    spec, groups = load_spec(f)
+    run_experiment(spec, groups, out, workers=1, stop_after_batches=1)
+    assert cli.main(["experiment", str(f), "--out", str(out), "--seed", "8", "--resume"]) == 2
+    assert "different experiment file or seed" in capsys.readouterr().err
+
+
+def test_seed_changes_results(tmp_path: Path) -> None:
+    spec = ExperimentSpec(name="s", sweep={"wind.turbulence_intensity": [0.3]}, n_fields=1,
+                          fliers_per_field=6, time_limit_s=20.0, start=StartRegion(6, 8, 0.3))
+    groups = resolve_groups(spec)
+    b = make_batches(spec, groups)[0]
+    r1 = run_batch(spec, groups[0], b, seed=1)["rows"]
+    r1b = run_batch(spec, groups[0], b, seed=1)["rows"]
+    r2 = run_batch(spec, groups[0], b, seed=2)["rows"]
+    assert repr(r1) == repr(r1b)  # repr: NaN (no crossing) compares equal to itself
+    assert [r["x0_m"] for r in r1] != [r["x0_m"] for r in r2]
+
+
+def _brute_force_batch(spec: ExperimentSpec, world: WorldConfig, seed: int) -> list[dict]:
+    """An independent scalar re-implementation of one field: per-flier loop, brute-force
+    detection, one single-flier navigator per flier, trajectories kept in lists."""
+    n = spec.fliers_per_field
+    wind_ss, start_ss, nav_ss = np.random.SeedSequence(seed, spawn_key=(0, 0)).spawn(3)
+    wind = WindField(world.wind, [np.random.default_rng(wind_ss)], spec.time_limit_s)
+    puffs = PuffField(world.plume, wind)
+    r = np.random.default_rng(start_ss)
+    x = r.uniform(spec.start.x_min_m, spec.start.x_max_m, n)
+    y = r.uniform(-spec.start.y_half_width_m, spec.start.y_half_width_m, n)
+    seeds = flier_seeds(np.random.default_rng(nav_ss), n)
+    navs = [Navigator(NavigatorParams(), seeds[i:i + 1]) for i in range(n)]
+    pos = [[(x[i], y[i])] for i in range(n)]
+    t_start: list[float | None] = [None] * n
+    done = [False] * n
+    dt = world.dt_s
+    steps = int(spec.time_limit_s / dt + 1e-9)
+    for k in range(steps):
+        t = k * dt
+        w = wind.velocity(t, np.array([[p[-1] for p in pos]]))[0]
+        for i in range(n):
+            if done[i]:
+                pos[i].append(pos[i][-1])
+                continue
+            det = bool(reference_detect(puffs, np.array([[pos[i][-1]]]))[0, 0])
+            v = navs[i].step(t, np.array([det]), w[i:i + 1]).velocity_m_s[0]
+            if det and t_start[i] is None:
+                t_start[i] = t
+            px, py = pos[i][-1]
+            nx, ny = px + v[0] * dt, py + v[1] * dt
+            if t_start[i] is not None and px > 0 >= nx:
+                done[i] = True
+            pos[i].append((nx, ny))
+        puffs.step(dt)
+    t_axis = np.arange(steps + 1) * dt
+    out = []
+    for i in range(n):
+        m = flight_metrics(t_axis, np.array(pos[i]), t_start[i])
+        out.append({"started": m.started, "crossed": m.crossed, "crossing_y_m": m.crossing_y_m,
+                    "trajectory_length_m": m.trajectory_length_m, "counter_turns": navs[i].counters()
+                    ["counter_turns"][0]})
+    return out
+
+
+def test_vectorised_runner_matches_scalar_brute_force() -> None:
+    spec = ExperimentSpec(name="bf", sweep={"wind.turbulence_intensity": [0.3]}, n_fields=1,
+                          fliers_per_field=6, time_limit_s=40.0, start=StartRegion(6.0, 7.0, 0.3))
+    groups = resolve_groups(spec)
+    fast = run_batch(spec, groups[0], make_batches(spec, groups)[0], seed=3)["rows"]
+    slow = _brute_force_batch(spec, groups[0].world, seed=3)
+    assert any(r["started"] for r in slow) and any(r["crossed"] for r in slow)
+    for a, b in zip(fast, slow, strict=True):
+        assert a["started"] == b["started"]
+        assert a["crossed"] == b["crossed"]
+        assert a["trajectory_length_m"] == pytest.approx(b["trajectory_length_m"], rel=1e-9, abs=1e-12)
+        if b["crossed"]:
+            assert a["crossing_y_m"] == pytest.approx(b["crossing_y_m"], rel=1e-9)
+        # Counters frozen at the crossing (the brute force stops stepping a crossed flier).
+        assert a["counter_turns"] == b["counter_turns"]
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("sweep: {wind.turbulance_intensity: [0.1]}\n", "sweep.wind.turbulance_intensity"),
+        ("sweep: {wnd.turbulence_intensity: [0.1]}\n", "sweep.wnd.turbulence_intensity"),
+        ("sweep: {wind.turbulence_intensity: [-0.1]}\n", "sweep.wind.turbulence_intensity"),
+        ("sweep: {wind.turbulence_intensity: 0.1}\n", "sweep.wind.turbulence_intensity"),
+        ("sweep: {navigator.counter_s: [0]}\n", "sweep.navigator.counter_s"),
+        ("fixed: {navigator.strategy: zigzag}\n", "fixed.navigator.strategy"),
+        ("n_feilds: 3\n", "n_feilds"),
+        ("start: {x_min_m: 6, y_half_width: 1}\n", "start.y_half_width"),
+        ("fliers_per_field: 0\n", "fliers_per_field"),
+        ("radii_m: [0.2, zero]\n", "radii_m[1]"),
+    ],
+)
+def test_malformed_file_names_key_and_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                              text: str, key: str) -> None:
+    f = _write(tmp_path, text)
+    assert cli.main(["experiment", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(f) in err and key in err
+    assert "Traceback" not in err
+
+
+def test_missing_file_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["experiment", str(tmp_path / "nope.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert "nope.yaml" in capsys.readouterr().err
+
+
+def test_paper_files_load_and_hold_enough_flights() -> None:
+    total = 0
+    files = sorted(Path(__file__).resolve().parents[1].glob("missions/paper/*.yaml"))
+    assert {f.stem for f in files} >= {"ti_sweep", "meandering", "gusts", "internal_counter"}
+    for f in files:
+        spec, groups = load_spec(f)
+        total += len(groups) * spec.n_fields * spec.fliers_per_field
+        # Only what is swept differs from the shared parameter set.
+        for g in groups:
+            assert g.world.plume == WorldConfig().plume
+            assert g.world.dt_s == WorldConfig().dt_s
+    assert total >= 20_000
+    spec, groups = load_spec(next(f for f in files if f.stem == "internal_counter"))
+    assert [g.navigator.strategy.value for g in groups].count("crossing_time") == 1
+    assert groups[-1].reference
