@@ -300,6 +300,32 @@ def build_fields(
     )
 
 
+def advance(
+    fw: FieldWorld, t_s: float, xy: np.ndarray, done: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of every flier of a batch: wind at the fliers, detection (fliers still
+    flying), navigator, positions at the commanded ground velocity, then the puffs.
+
+    ``xy`` (K, 2) m, ``done`` (K,) frozen fliers; returns (detected (K,), new xy (K, 2)).
+    """
+    nf = fw.wind.n_fields
+    k_all = xy.shape[0]
+    # Wind at every flier (also frozen ones) so each field's random stream is consumed
+    # identically whatever the other fliers do.
+    wind = fw.wind.velocity(t_s, xy.reshape(nf, k_all // nf, 2)).reshape(k_all, 2)
+    if done.any():
+        det = np.zeros(k_all, dtype=bool)
+        active = ~done
+        det[active] = fw.puffs.detect_points(fw.field_of[active], xy[active])
+    else:
+        det = fw.puffs.detect_points(fw.field_of, xy)
+    vel = fw.navigator.step(t_s, det, wind).velocity_m_s
+    vel[done] = 0.0
+    new_xy = xy + vel * dt_s
+    fw.puffs.step(dt_s)
+    return det, new_xy
+
+
 _COUNTERS = ("search_cycles", "counter_turns", "search_time_s", "detections")
 
 
@@ -330,25 +356,13 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int) -> di
     nav = fw.navigator
     last = n_steps
     for k in range(n_steps):
-        t = k * dt
-        # Wind at every flier (also frozen ones) so each field's random stream is consumed
-        # identically whatever the other fliers do.
-        wind = fw.wind.velocity(t, xy.reshape(nf, n, 2)).reshape(k_all, 2)
         active = ~done
-        det = np.zeros(k_all, dtype=bool)
-        if active.all():
-            det = fw.puffs.detect_points(fw.field_of, xy)
-        else:
-            det[active] = fw.puffs.detect_points(fw.field_of[active], xy[active])
-        out = nav.step(t, det, wind)
+        det, new_xy = advance(fw, k * dt, xy, done, dt)
         newly = det & ~started
         start_step[newly] = k
         started |= det
         onset_log[k] = det & ~prev_det
         prev_det = det
-        vel = out.velocity_m_s
-        vel[done] = 0.0
-        new_xy = xy + vel * dt
         crossed = active & started & (xy[:, 0] > 0) & (new_xy[:, 0] <= 0)
         if crossed.any():
             # Counters as of the crossing: the navigator keeps stepping frozen fliers.
@@ -358,7 +372,6 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int) -> di
             done |= crossed
         xy = new_xy
         traj[k + 1] = xy
-        fw.puffs.step(dt)
         if done.all():
             last = k + 1
             break

@@ -357,7 +357,8 @@ def fig_success(out: Path, summary: dict, key: str, ax: Any = None, write: bool 
     ax.set_ylabel("success rate (started flights)")
     ax.set_ylim(0, 1.05)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if rows:
+        ax.legend(fontsize=8)
     if write:
         _write_csv(out / f"{name}.csv", ["radius_m", key, "success_rate", "success_sd_over_fields"], rows)
     if own:
@@ -514,15 +515,21 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
         if len(es) >= 2:
             base = es[0]["success_rate"]
             dev = max(abs(e["success_rate"] - base) for e in es)
+            x = np.array([_value(e, GUST_KEY) for e in es])
+            y = np.array([e["success_rate"] for e in es])
+            # Trend over the swept range from a straight-line fit: single levels scatter by
+            # the sampling noise (2 SE of a difference is ~0.04 with 10 fields x 100 fliers).
+            trend = float(np.polyfit(x, y, 1)[0] * np.ptp(x))
+            small = abs(trend) <= 0.05 and (me_drop is None or abs(trend) < me_drop)
             out.append(
                 (
                     "Gusts barely matter.",
                     f"R = {rmax:g} m: "
                     + ", ".join(f"gust {_value(e, GUST_KEY):g}: {e['success_rate']:.2f}" for e in es)
-                    + f". Largest change from no gusts {dev:.2f}"
-                    + (f" (meandering's drop: {me_drop:+.2f})" if me_drop is not None else "")
-                    + ". Criterion: every change <= 0.05.",
-                    "holds" if dev <= 0.05 else "does not hold",
+                    + f". Fitted trend over the range {trend:+.2f}; largest single change {dev:.2f}"
+                    + (f"; meandering's drop {me_drop:+.2f}" if me_drop is not None else "")
+                    + ". Criterion: |trend| <= 0.05 and below meandering's drop.",
+                    "holds" if small else "does not hold",
                 )
             )
     ic = next((s for s in summaries.values() if _sweep_key(s) == COUNTER_KEY), None)

@@ -59,10 +59,21 @@ def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_end_to_end_outputs_exist_and_counts_add_up(small_run: Path) -> None:
-    for name in ("flights.csv", "summary.json", "table1.md", "table1.csv", "REPRODUCTION.md",
-                 "fig2_velocity_field.png", "fig2_velocity_field.csv", "fig4_paths.png", "fig4_paths.csv",
-                 "fig5_success_vs_ti.png", "fig5_success_vs_ti.csv", "fig6_lateral_deviation_pdf.png",
-                 "fig6_lateral_deviation_pdf.csv"):
+    for name in (
+        "flights.csv",
+        "summary.json",
+        "table1.md",
+        "table1.csv",
+        "REPRODUCTION.md",
+        "fig2_velocity_field.png",
+        "fig2_velocity_field.csv",
+        "fig4_paths.png",
+        "fig4_paths.csv",
+        "fig5_success_vs_ti.png",
+        "fig5_success_vs_ti.csv",
+        "fig6_lateral_deviation_pdf.png",
+        "fig6_lateral_deviation_pdf.csv",
+    ):
         assert (small_run / name).stat().st_size > 0, name
     rows = _rows(small_run / "flights.csv")
     assert len(rows) == 2 * 3 * 12
@@ -102,15 +113,25 @@ def test_end_to_end_outputs_exist_and_counts_add_up(small_run: Path) -> None:
 def test_table1_and_figure_csvs_parse(small_run: Path) -> None:
     t = _rows(small_run / "table1.csv")
     params = {r["parameter"] for r in t}
-    assert {"trajectory_length_m", "flight_time_s", "search_time_s", "lateral_deviation", "search_cycles",
-            "counter_turns"} <= params
+    assert {
+        "trajectory_length_m",
+        "flight_time_s",
+        "search_time_s",
+        "lateral_deviation",
+        "search_cycles",
+        "counter_turns",
+    } <= params
     assert {r["column"] for r in t} == {"0.05", "0.3"}
     f5 = _rows(small_run / "fig5_success_vs_ti.csv")
     assert len(f5) == 2 * 2
     summary = json.loads((small_run / "summary.json").read_text())
     for r in f5:
-        e = next(e for e in summary["groups"] if e["radius_m"] == float(r["radius_m"])
-                 and e["params"]["wind.turbulence_intensity"] == float(r["wind.turbulence_intensity"]))
+        e = next(
+            e
+            for e in summary["groups"]
+            if e["radius_m"] == float(r["radius_m"])
+            and e["params"]["wind.turbulence_intensity"] == float(r["wind.turbulence_intensity"])
+        )
         assert float(r["success_rate"]) == pytest.approx(e["success_rate"])
     md = (small_run / "REPRODUCTION.md").read_text()
     assert "Table 1" in md and "9.68" in md  # the paper's value beside ours
@@ -140,8 +161,10 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path: Path, small_ru
     # A kill in the middle of the append leaves a partial row behind: resume must drop it.
     with open(out / "flights.csv", "a") as fh:
         fh.write("small,1,0.3,2,123,4,7.5,0.1,Tr")
-    assert cli.main(["experiment", str(tmp_path / "exp.yaml"), "--out", str(out), "--workers", "2",
-                     "--resume"]) == 0
+    assert (
+        cli.main(["experiment", str(tmp_path / "exp.yaml"), "--out", str(out), "--workers", "2", "--resume"])
+        == 0
+    )
     assert (out / "flights.csv").read_bytes() == (small_run / "flights.csv").read_bytes()
     a = json.loads((out / "summary.json").read_text())
     b = json.loads((small_run / "summary.json").read_text())
@@ -160,8 +183,14 @@ def test_resume_refuses_another_seed(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 
 def test_seed_changes_results(tmp_path: Path) -> None:
-    spec = ExperimentSpec(name="s", sweep={"wind.turbulence_intensity": [0.3]}, n_fields=1,
-                          fliers_per_field=6, time_limit_s=20.0, start=StartRegion(6, 8, 0.3))
+    spec = ExperimentSpec(
+        name="s",
+        sweep={"wind.turbulence_intensity": [0.3]},
+        n_fields=1,
+        fliers_per_field=6,
+        time_limit_s=20.0,
+        start=StartRegion(6, 8, 0.3),
+    )
     groups = resolve_groups(spec)
     b = make_batches(spec, groups)[0]
     r1 = run_batch(spec, groups[0], b, seed=1)["rows"]
@@ -182,7 +211,7 @@ def _brute_force_batch(spec: ExperimentSpec, world: WorldConfig, seed: int) -> l
     x = r.uniform(spec.start.x_min_m, spec.start.x_max_m, n)
     y = r.uniform(-spec.start.y_half_width_m, spec.start.y_half_width_m, n)
     seeds = flier_seeds(np.random.default_rng(nav_ss), n)
-    navs = [Navigator(NavigatorParams(), seeds[i:i + 1]) for i in range(n)]
+    navs = [Navigator(NavigatorParams(), seeds[i : i + 1]) for i in range(n)]
     pos = [[(x[i], y[i])] for i in range(n)]
     t_start: list[float | None] = [None] * n
     done = [False] * n
@@ -196,7 +225,7 @@ def _brute_force_batch(spec: ExperimentSpec, world: WorldConfig, seed: int) -> l
                 pos[i].append(pos[i][-1])
                 continue
             det = bool(reference_detect(puffs, np.array([[pos[i][-1]]]))[0, 0])
-            v = navs[i].step(t, np.array([det]), w[i:i + 1]).velocity_m_s[0]
+            v = navs[i].step(t, np.array([det]), w[i : i + 1]).velocity_m_s[0]
             if det and t_start[i] is None:
                 t_start[i] = t
             px, py = pos[i][-1]
@@ -209,15 +238,27 @@ def _brute_force_batch(spec: ExperimentSpec, world: WorldConfig, seed: int) -> l
     out = []
     for i in range(n):
         m = flight_metrics(t_axis, np.array(pos[i]), t_start[i])
-        out.append({"started": m.started, "crossed": m.crossed, "crossing_y_m": m.crossing_y_m,
-                    "trajectory_length_m": m.trajectory_length_m, "counter_turns": navs[i].counters()
-                    ["counter_turns"][0]})
+        out.append(
+            {
+                "started": m.started,
+                "crossed": m.crossed,
+                "crossing_y_m": m.crossing_y_m,
+                "trajectory_length_m": m.trajectory_length_m,
+                "counter_turns": navs[i].counters()["counter_turns"][0],
+            }
+        )
     return out
 
 
 def test_vectorised_runner_matches_scalar_brute_force() -> None:
-    spec = ExperimentSpec(name="bf", sweep={"wind.turbulence_intensity": [0.3]}, n_fields=1,
-                          fliers_per_field=6, time_limit_s=40.0, start=StartRegion(6.0, 7.0, 0.3))
+    spec = ExperimentSpec(
+        name="bf",
+        sweep={"wind.turbulence_intensity": [0.3]},
+        n_fields=1,
+        fliers_per_field=6,
+        time_limit_s=40.0,
+        start=StartRegion(6.0, 7.0, 0.3),
+    )
     groups = resolve_groups(spec)
     fast = run_batch(spec, groups[0], make_batches(spec, groups)[0], seed=3)["rows"]
     slow = _brute_force_batch(spec, groups[0].world, seed=3)
@@ -247,8 +288,9 @@ def test_vectorised_runner_matches_scalar_brute_force() -> None:
         ("radii_m: [0.2, zero]\n", "radii_m[1]"),
     ],
 )
-def test_malformed_file_names_key_and_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                              text: str, key: str) -> None:
+def test_malformed_file_names_key_and_exits_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture, text: str, key: str
+) -> None:
     f = _write(tmp_path, text)
     assert cli.main(["experiment", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err

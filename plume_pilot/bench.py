@@ -1,0 +1,230 @@
+"""``plume-pilot bench``: speed and memory, measured side by side in one run.
+
+Experiment section (this module):
+
+* flier-steps per second of the vectorised runner step (``experiment.advance``: F fields x N
+  fliers in one numpy step) and of a brute-force reference on the *same seeded field in the
+  same state*: a plain Python loop over fliers, each detection a per-puff sum
+  (``sim.plume.reference_concentration``) and each flier its own single-flier navigator step.
+  Both start from a deep copy of one warmed-up field, and their positions after the brute
+  force's steps are compared (they must agree), so the ratio compares equal work.
+* peak memory (max resident set size of this process and of the sweep's worker processes).
+* wall time of the full paper sweep: every ``missions/paper/*.yaml`` run with all cores.
+
+Other sections are added by other subsystems through :data:`HOOKS`; each is called only
+if its module is importable. Benchmarks never run in tests with real sizes; tests use a
+tiny size and assert nothing about time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import importlib
+import resource
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plume_pilot.dataconf import ConfigError
+from plume_pilot.experiment import (
+    ExperimentSpec,
+    FieldWorld,
+    Progress,
+    StartRegion,
+    advance,
+    build_fields,
+    load_spec,
+    resolve_groups,
+    run_experiment,
+)
+from plume_pilot.navigation import Navigator
+from sim.plume import reference_concentration
+
+# Sections of the bench owned by other subsystems: (module, function, call). ``call(fn,
+# args)`` runs the section with the parsed bench arguments and returns {label: value}. A
+# section is skipped when its module is not importable (and with --no-hooks).
+HOOKS: tuple[tuple[str, str, Callable[[Callable[..., dict], argparse.Namespace], dict]], ...] = (
+    ("plume_pilot.sitl_cli", "bench_sitl", lambda fn, args: fn()),
+    ("plume_pilot.fly", "bench_fly", lambda fn, args: fn(speed=20.0, n_flights=3)),
+)
+
+_PAPER_DIR = Path(__file__).resolve().parents[1] / "missions" / "paper"
+
+
+def _warm_field(
+    n_fields: int, n_fliers: int, warm_s: float, seed: int
+) -> tuple[FieldWorld, np.ndarray, float, float]:
+    """A seeded TI 0.15 field (shared defaults) with fliers placed and puffs already
+    filling the start region; returns (world, positions (F*N, 2), t, dt)."""
+    spec = ExperimentSpec(name="bench", n_fields=n_fields, fliers_per_field=n_fliers, start=StartRegion())
+    g = resolve_groups(spec)[0]
+    fw = build_fields(g.world, g.navigator, seed, 0, tuple(range(n_fields)), n_fliers, spec.start, 300.0)
+    dt = g.world.dt_s
+    n_warm = int(round(warm_s / dt))
+    for _ in range(n_warm):
+        fw.puffs.step(dt)
+    # Fliers in the plume (y within +-0.3 m) so detections and navigation happen.
+    rng = np.random.default_rng(seed)
+    xy = np.stack([rng.uniform(6, 20, n_fields * n_fliers), rng.uniform(-0.3, 0.3, n_fields * n_fliers)], 1)
+    return fw, xy, n_warm * dt, dt
+
+
+def _brute_step(fw: FieldWorld, navs: list[Navigator], t_s: float, xy: np.ndarray, dt_s: float) -> np.ndarray:
+    """The reference: per flier, a per-puff detection sum and a one-flier navigator step."""
+    nf = fw.wind.n_fields
+    n = xy.shape[0] // nf
+    # Wind drawn as the runner draws it, so both consume the field's stream identically.
+    wind = fw.wind.velocity(t_s, xy.reshape(nf, n, 2)).reshape(-1, 2)
+    thr = fw.puffs.params.threshold
+    new = np.empty_like(xy)
+    for i in range(xy.shape[0]):
+        det = reference_concentration(fw.puffs, i // n, xy[i], 0.0) >= thr
+        v = navs[i].step(t_s, np.array([det]), wind[i : i + 1]).velocity_m_s[0]
+        new[i, 0] = xy[i, 0] + v[0] * dt_s
+        new[i, 1] = xy[i, 1] + v[1] * dt_s
+    fw.puffs.step(dt_s)
+    return new
+
+
+def bench_runner(
+    n_fields: int = 10,
+    n_fliers: int = 100,
+    steps: int = 200,
+    brute_steps: int = 3,
+    warm_s: float = 80.0,
+    seed: int = 1,
+) -> dict[str, Any]:
+    """Vectorised vs brute-force flier-steps/s on the same seeded field."""
+    fw0, xy0, t0, dt = _warm_field(n_fields, n_fliers, warm_s, seed)
+    k_all = xy0.shape[0]
+    done = np.zeros(k_all, dtype=bool)
+
+    fw_v = copy.deepcopy(fw0)
+    xy = xy0.copy()
+    tic = time.perf_counter()
+    for k in range(steps):
+        _, xy = advance(fw_v, t0 + k * dt, xy, done, dt)
+    vec_s = time.perf_counter() - tic
+
+    # Agreement: the first brute_steps of both paths from the same copy.
+    fw_a, fw_b = copy.deepcopy(fw0), copy.deepcopy(fw0)
+    xa = xy0.copy()
+    for k in range(brute_steps):
+        _, xa = advance(fw_a, t0 + k * dt, xa, done, dt)
+    seeds = fw_b.navigator.state.seeds
+    navs = [Navigator(fw_b.navigator.params, seeds[i : i + 1]) for i in range(k_all)]
+    xb = xy0.copy()
+    tic = time.perf_counter()
+    for k in range(brute_steps):
+        xb = _brute_step(fw_b, navs, t0 + k * dt, xb, dt)
+    brute_s = time.perf_counter() - tic
+    vec_rate = k_all * steps / vec_s
+    brute_rate = k_all * brute_steps / brute_s
+    return {
+        "fields x fliers": f"{n_fields} x {n_fliers} (TI 0.15, puffs {fw0.puffs.n_puffs}, t = {t0:.0f} s)",
+        "vectorised flier-steps/s": vec_rate,
+        "brute-force flier-steps/s": brute_rate,
+        "speed-up (vectorised / brute force)": vec_rate / brute_rate,
+        "same positions after brute-force steps": bool(np.array_equal(xa, xb)),
+    }
+
+
+def bench_sweep(paper_dir: Path, workers: int | None, out_dir: Path | None = None) -> dict[str, Any]:
+    """Wall time of every experiment file in ``paper_dir``, all outputs included."""
+    files = sorted(Path(paper_dir).glob("*.yaml"))
+    if not files:
+        raise ConfigError("no experiment files (*.yaml)", source=str(paper_dir))
+    loaded = [load_spec(f) for f in files]
+    n = sum(len(g) * s.n_fields * s.fliers_per_field for s, g in loaded)
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(out_dir) if out_dir else Path(tmp)
+        tic = time.perf_counter()
+        for spec, groups in loaded:
+            prog = Progress(len(groups) * spec.n_fields * spec.fliers_per_field, min_interval_s=30.0)
+            run_experiment(spec, groups, base / spec.name, workers=workers, progress=prog)
+        wall = time.perf_counter() - tic
+    return {
+        "files": ", ".join(f.stem for f in files),
+        "flights": n,
+        "sweep wall time (s)": wall,
+        "flights/s": n / wall,
+    }
+
+
+def _peak_mb() -> dict[str, float]:
+    self_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    child_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"peak RSS, this process (MB)": self_kb / 1024, "peak RSS, largest worker (MB)": child_kb / 1024}
+
+
+def _print_section(title: str, values: dict[str, Any], stream: Any) -> None:
+    stream.write(f"\n== {title} ==\n")
+    for k, v in values.items():
+        if isinstance(v, float):
+            v = f"{v:,.1f}" if abs(v) >= 10 else f"{v:.3g}"
+        stream.write(f"  {k:<42} {v}\n")
+    stream.flush()
+
+
+def run_hooks(args: argparse.Namespace, stream: Any) -> None:
+    for mod_name, fn_name, call in HOOKS:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ModuleNotFoundError as e:
+            if e.name != mod_name:
+                raise
+            continue
+        fn = getattr(mod, fn_name, None)
+        if fn is not None:
+            _print_section(f"{mod_name}.{fn_name}", call(fn, args), stream)
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "bench",
+        help="measure runner speed vs brute force, memory and the full paper sweep",
+        description="Vectorised vs brute-force flier-steps/s on the same seeded field, their ratio, "
+        "peak memory, and the wall time of every missions/paper/*.yaml; then the "
+        "sections of other subsystems (SITL, fly) when installed.",
+    )
+    p.add_argument("--fields", type=int, default=10, help="fields in the measured batch (default 10)")
+    p.add_argument("--fliers", type=int, default=100, help="fliers per field (default 100)")
+    p.add_argument("--steps", type=int, default=200, help="vectorised steps timed (default 200)")
+    p.add_argument("--brute-steps", type=int, default=3, help="brute-force steps timed (default 3)")
+    p.add_argument(
+        "--paper-dir",
+        type=Path,
+        default=_PAPER_DIR,
+        help="directory of experiment files for the sweep (default missions/paper)",
+    )
+    p.add_argument("--workers", type=int, default=None, help="sweep worker processes (default all cores)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the full-sweep wall time")
+    p.add_argument("--out", type=Path, default=None, help="keep the sweep's outputs here (default: discard)")
+    p.add_argument("--no-hooks", action="store_true", help="skip the other subsystems' sections (SITL, fly)")
+    p.set_defaults(func=_cmd)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    for name in ("fields", "fliers", "steps", "brute_steps"):
+        if getattr(args, name) < 1:
+            print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+            return 2
+    out = sys.stdout
+    runner = bench_runner(args.fields, args.fliers, args.steps, args.brute_steps)
+    _print_section("experiment runner", runner, out)
+    if not args.no_sweep:
+        try:
+            _print_section("full paper sweep", bench_sweep(args.paper_dir, args.workers, args.out), out)
+        except ConfigError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    _print_section("memory", _peak_mb(), out)
+    if not args.no_hooks:
+        run_hooks(args, out)
+    return 0

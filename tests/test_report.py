@@ -1,0 +1,158 @@
+"""report.py: statistics from flights, Table 1 layout, and the verdicts on the paper's claims,
+checked on synthetic data where the right answer is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plume_pilot import report
+
+
+def _flights(spec: dict[tuple[int, int], list[tuple[bool, bool]]]) -> dict[str, np.ndarray]:
+    """{(group, field): [(started, success), ...]} -> flights columns."""
+    cols: dict[str, list] = {
+        k: []
+        for k in ("group", "field", "started", "crossed", "success_r0.25m", *[m for m, _ in report.METRICS])
+    }
+    for (g, f), fl in spec.items():
+        for i, (st, ok) in enumerate(fl):
+            cols["group"].append(g)
+            cols["field"].append(f)
+            cols["started"].append(st)
+            cols["crossed"].append(ok)
+            cols["success_r0.25m"].append(ok)
+            for m, _ in report.METRICS:
+                cols[m].append(float(i) if st else np.nan)
+    return {k: np.array(v) for k, v in cols.items()}
+
+
+def test_summary_counts_rates_and_sd_over_fields() -> None:
+    fl = _flights(
+        {
+            (0, 0): [(True, True), (True, False), (False, False), (True, True)],  # 2/3
+            (0, 1): [(True, False), (True, False), (False, False), (False, False)],  # 0/2
+        }
+    )
+    groups = [{"group": 0, "params": {"wind.turbulence_intensity": 0.15}, "reference": False}]
+    (e,) = report.summarise(fl, groups, [0.25])
+    assert e["n_fliers"] == 8 and e["n_flights"] == 5 and e["n_never_started"] == 3
+    assert e["success_rate"] == pytest.approx(2 / 5)
+    assert e["success_field_rates"] == pytest.approx([2 / 3, 0.0])
+    assert e["success_sd"] == pytest.approx(np.std([2 / 3, 0.0], ddof=1))
+    # Metrics over the successful flights only (flier indices 0 and 3 of field 0).
+    assert e["metrics"]["flight_time_s"]["mean"] == pytest.approx(1.5)
+    assert e["metrics"]["flight_time_s"]["n"] == 2
+    assert e["ti"] == 0.15
+
+
+def _summary(
+    key: str,
+    points: list[tuple[float | None, float, float]],
+    radii: tuple = (0.25,),
+    metrics: dict | None = None,
+) -> dict:
+    """A summary with one entry per (value, success, sd); value None = reference group."""
+    groups = []
+    for i, (v, s, sd) in enumerate(points):
+        for r in radii:
+            groups.append(
+                {
+                    "group": i,
+                    "params": {key: v} if v is not None else {"navigator.strategy": "crossing_time"},
+                    "reference": v is None,
+                    "radius_m": r,
+                    "success_rate": s,
+                    "success_sd": sd,
+                    "n_fields": 10,
+                    "n_fliers": 1000,
+                    "n_flights": 900,
+                    "n_never_started": 100,
+                    "metrics": (metrics or {}).get(
+                        v, {m: {"mean": 1.0, "sd": 0.1, "n": 5} for m, _ in report.METRICS}
+                    ),
+                }
+            )
+    return {
+        "experiment": key,
+        "seed": 1,
+        "groups": groups,
+        "config": {
+            "experiment": {
+                "sweep": {key: [p[0] for p in points if p[0] is not None]},
+                "radii_m": list(radii),
+            },
+            "groups": [],
+        },
+    }
+
+
+def _verdict(summaries: dict, claim_start: str) -> str:
+    return next(v for c, _, v in report.conclusions(summaries) if c.startswith(claim_start))
+
+
+def test_success_decrease_verdict_follows_the_data() -> None:
+    down = _summary(
+        report.TI_KEY, [(0.05, 0.9, 0.03), (0.15, 0.8, 0.03), (0.3, 0.7, 0.03)], radii=(0.15, 0.25)
+    )
+    assert _verdict({"t": down}, "Success decreases") == "holds"
+    assert _verdict({"t": down}, "Success is about 80") == "holds"
+    flat = _summary(report.TI_KEY, [(0.05, 0.30, 0.05), (0.15, 0.31, 0.05), (0.3, 0.29, 0.05)])
+    assert _verdict({"t": flat}, "Success decreases") == "does not hold"
+    assert _verdict({"t": flat}, "Success is about 80") == "does not hold"
+
+
+def test_counter_turn_verdict() -> None:
+    def m(ct: float, sc: float) -> dict:
+        d = {k: {"mean": 1.0, "sd": 0.1, "n": 5} for k, _ in report.METRICS}
+        d["counter_turns"] = {"mean": ct, "sd": 1.0, "n": 5}
+        d["search_cycles"] = {"mean": sc, "sd": 1.0, "n": 5}
+        return d
+
+    pts = [(0.05, 0.8, 0.03), (0.15, 0.8, 0.03), (0.3, 0.8, 0.03)]
+    falling = _summary(report.TI_KEY, pts, metrics={0.05: m(30, 26), 0.15: m(18, 25), 0.3: m(13, 17)})
+    assert _verdict({"t": falling}, "Counter-turns") == "holds"
+    mixed = _summary(report.TI_KEY, pts, metrics={0.05: m(30, 20), 0.15: m(18, 25), 0.3: m(13, 27)})
+    assert _verdict({"t": mixed}, "Counter-turns") == "partly holds"
+
+
+def test_meandering_gusts_and_counter_verdicts() -> None:
+    me = _summary(report.MEANDER_KEY, [(0.0, 0.8, 0.03), (0.1, 0.6, 0.03), (0.2, 0.4, 0.03)])
+    gu = _summary(report.GUST_KEY, [(0.0, 0.8, 0.03), (0.25, 0.78, 0.03), (0.5, 0.79, 0.03)])
+    s = {"m": me, "g": gu}
+    assert _verdict(s, "Meandering lowers") == "holds"
+    assert _verdict(s, "Gusts barely") == "holds"
+    gu_bad = _summary(report.GUST_KEY, [(0.0, 0.8, 0.03), (0.25, 0.6, 0.03), (0.5, 0.4, 0.03)])
+    assert _verdict({"g": gu_bad}, "Gusts barely") == "does not hold"
+    me_flat = _summary(report.MEANDER_KEY, [(0.0, 0.8, 0.03), (0.2, 0.79, 0.03)])
+    assert _verdict({"m": me_flat}, "Meandering lowers") == "does not hold"
+    ic = _summary(
+        report.COUNTER_KEY, [(0.5, 0.5, 0.03), (1.0, 0.7, 0.03), (4.0, 0.2, 0.03), (None, 0.75, 0.03)]
+    )
+    assert _verdict({"c": ic}, "The internal counter") == "holds"
+    ic_better = _summary(report.COUNTER_KEY, [(0.5, 0.9, 0.03), (4.0, 0.2, 0.03), (None, 0.5, 0.03)])
+    assert _verdict({"c": ic_better}, "The internal counter") == "partly holds"
+
+
+def test_table1_layout_and_reproduction_md(tmp_path) -> None:
+    s = _summary(report.TI_KEY, [(0.05, 0.9, 0.03), (0.1, 0.85, 0.03), (0.15, 0.8, 0.03), (0.3, 0.7, 0.03)])
+    cols = report.write_table1(tmp_path, s)
+    assert [c for c, _ in cols] == ["0.05", "0.15", "0.3"]  # the paper's three columns
+    md = (tmp_path / "table1.md").read_text()
+    assert "Trajectory length (m)" in md and "# counter-turns" in md
+    rep = report.reproduction_md({"ti": s}, ["fig5_success_vs_ti.png"])
+    assert "73.37 (25.62)" in rep  # paper's flight time at TI 0.05 beside ours
+    assert "| 0.1 | 0.850 ± 0.030 |" in rep
+    assert "Not tested here" in rep  # meandering/gusts/counter need the other files
+
+
+def test_read_flights_types(tmp_path) -> None:
+    p = tmp_path / "f.csv"
+    p.write_text(
+        "group,started,crossing_y_m,experiment,field_seed\n0,True,nan,a,18446744073709551615\n"
+        "1,False,0.5,a,3\n"
+    )
+    c = report.read_flights(p)
+    assert c["group"].dtype == np.int64 and c["started"].dtype == bool
+    assert np.isnan(c["crossing_y_m"][0]) and c["experiment"][1] == "a"
+    assert int(c["field_seed"][0]) == 2**64 - 1
