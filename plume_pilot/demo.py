@@ -185,10 +185,13 @@ def _handler(args: argparse.Namespace) -> int:
         print("truth: no final record from the SITL")
         return 3
     succ = ", ".join(f"{k} m: {'yes' if v else 'no'}" for k, v in f.get("success", {}).items())
-    print(f"truth: closest approach to the source {f.get('closest_approach_m', float('nan')):.2f} m; "
+
+    def num(key: str, fmt: str) -> str:
+        v = f.get(key)
+        return format(v, fmt) if isinstance(v, (int, float)) else "n/a"
+    print(f"truth: closest approach to the source {num('closest_approach_m', '.2f')} m; "
           f"crossed the source line: {f.get('crossed_source_line')}; success within {succ}; "
-          f"time of flight {f.get('time_of_flight_s', float('nan')):.1f} s; "
-          f"failsafes {f.get('failsafes') or 'none'}")
+          f"time of flight {num('time_of_flight_s', '.1f')} s; failsafes {f.get('failsafes') or 'none'}")
     print(f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl"
           f"{', flight.png' if r['png'] else ''})")
     return 0 if r["success"] and p["outcome"] == "arrived" else 1

@@ -122,19 +122,30 @@ class StrategyConfig:
 
 @dataclass(frozen=True)
 class Arrival:
-    """Arrival is declared when, over the last ``window_s`` of vehicle time, at least
-    ``min_fraction`` of the odour samples were >= ``odour_level`` (puffs are intermittent,
-    so "always above" would never happen; close to the source they are dense and strong)."""
+    """How arrival at the source is declared from the odour alone (the pilot cannot know
+    where the source is).
+
+    *Strong odour*: within the last ``window_s`` at least ``min_hits`` samples (and at least
+    ``min_fraction`` of the samples) were >= ``odour_level``. Puffs are young, small and
+    concentrated near the source, so a high reading means "close". With ``quiet_s`` > 0
+    arrival additionally waits until there has been no detection for ``quiet_s`` after the
+    strong odour: upwind of the source there is no odour, so the silence means the vehicle
+    has flown past it (the paper's success: crossing the source line)."""
 
     odour_level: float = 2.0
     window_s: float = 2.0
-    min_fraction: float = 0.5
+    min_fraction: float = 0.0
+    min_hits: int = 1
+    quiet_s: float = 0.0
 
     def __post_init__(self) -> None:
         _pos("odour_level", self.odour_level)
         _pos("window_s", self.window_s)
-        if not 0 < self.min_fraction <= 1:
-            raise ValueError(f"min_fraction: must be in (0, 1], got {self.min_fraction}")
+        if not 0 <= self.min_fraction <= 1:
+            raise ValueError(f"min_fraction: must be in [0, 1], got {self.min_fraction}")
+        if self.min_hits < 1:
+            raise ValueError(f"min_hits: must be >= 1, got {self.min_hits}")
+        _pos("quiet_s", self.quiet_s, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -248,6 +259,9 @@ class Mission:
             if getattr(self, n) > self.geofence.max_altitude_m:
                 raise ValueError(f"{n}: {getattr(self, n)} m is above geofence.max_altitude_m "
                                  f"({self.geofence.max_altitude_m} m)")
+        if self.arrival.quiet_s > 0 and self.plume_lost.after_s <= self.arrival.quiet_s:
+            raise ValueError(f"plume_lost: after_s ({self.plume_lost.after_s}) must exceed arrival.quiet_s "
+                             f"({self.arrival.quiet_s}), or the plume is declared lost before arrival")
         if self.transit is not None and self.geofence.center_ned_m is not None:
             c = self.geofence.center_ned_m
             d = math.hypot(self.transit.north_m - c[0], self.transit.east_m - c[1])
@@ -269,21 +283,34 @@ def mission_from_dict(data: dict, source: str = "<dict>") -> Mission:
 
 
 class ArrivalDetector:
-    """Sliding window of (t, odour >= level) samples in vehicle time."""
+    """Sliding window of (t, odour >= level) samples in vehicle time; see :class:`Arrival`."""
 
     def __init__(self, cfg: Arrival) -> None:
         self.cfg = cfg
         self._buf: deque[tuple[float, bool]] = deque()
+        self.t_strong_s: float | None = None
 
-    def update(self, t_s: float, odour: float | None) -> bool:
-        self._buf.append((t_s, odour is not None and odour >= self.cfg.odour_level))
-        while self._buf and self._buf[0][0] < t_s - self.cfg.window_s:
-            self._buf.popleft()
-        # Only judge a full window, so one strong puff at the start cannot declare arrival.
-        if t_s - self._buf[0][0] < self.cfg.window_s * 0.95:
-            return False
+    def strong(self) -> bool:
         hits = sum(1 for _, h in self._buf if h)
-        return hits >= self.cfg.min_fraction * len(self._buf)
+        return hits >= self.cfg.min_hits and hits >= self.cfg.min_fraction * len(self._buf)
+
+    def update(self, t_s: float, odour: float | None, t_last_detection_s: float | None = None) -> bool:
+        """Add a sample; True once arrival is declared."""
+        c = self.cfg
+        self._buf.append((t_s, odour is not None and odour >= c.odour_level))
+        while self._buf and self._buf[0][0] < t_s - c.window_s:
+            self._buf.popleft()
+        # A fraction is only judged over a full window, so one strong puff at the start of
+        # a flight cannot declare arrival.
+        full = c.min_fraction == 0 or t_s - self._buf[0][0] >= c.window_s * 0.95
+        if full and self.strong():
+            self.t_strong_s = t_s
+        if self.t_strong_s is None:
+            return False
+        if c.quiet_s <= 0:
+            return self.t_strong_s == t_s
+        last = max(self.t_strong_s, t_last_detection_s or self.t_strong_s)
+        return t_s - last >= c.quiet_s
 
     def fraction(self) -> float:
         return sum(1 for _, h in self._buf if h) / len(self._buf) if self._buf else 0.0
@@ -649,7 +676,8 @@ class MissionRunner:
         self.event("offboard control")
         return tel
 
-    def _fly_step(self, tel: Telemetry) -> Telemetry:
+    def fly_step(self, tel: Telemetry) -> Telemetry:
+        """One navigator step in flight: wait, then check control, battery, fence, time."""
         tel = self.step_wait(tel.t_s + self.dt_s)
         self._check_control(tel)
         self._check_rules(tel)
@@ -662,7 +690,7 @@ class MissionRunner:
         self.phase = MissionPhase.TRANSIT
         self.event(f"transit to N {tr.north_m:.1f} E {tr.east_m:.1f}")
         while True:
-            tel = self._fly_step(tel)
+            tel = self.fly_step(tel)
             n, e, _ = tel.position_ned_m
             dn, de = tr.north_m - n, tr.east_m - e
             dist = math.hypot(dn, de)
@@ -682,7 +710,7 @@ class MissionRunner:
         self.t_search_s = tel.t_s
         self.event("searching: waiting for odour")
         while True:
-            tel = self._fly_step(tel)
+            tel = self.fly_step(tel)
             t = tel.t_s
             odour_ok = (tel.odour is not None and tel.odour_age_s is not None
                         and tel.odour_age_s <= fs.odour_stale_s)
@@ -701,10 +729,12 @@ class MissionRunner:
                 if self._wide is not None:
                     self._wide = None
                     self.event("plume re-acquired")
-            if self.arrival.update(t, tel.odour if odour_ok else None):
-                raise MissionEnd("arrived", f"odour >= {m.arrival.odour_level} in "
-                                 f"{100 * self.arrival.fraction():.0f}% of the last {m.arrival.window_s}s",
-                                 m.end_action)
+            if self.arrival.update(t, tel.odour if odour_ok else None, self.t_last_detection_s):
+                a = m.arrival
+                why = f"strong odour (>= {a.odour_level}) at t={self.arrival.t_strong_s:.1f}s"
+                if a.quiet_s > 0:
+                    why += f", then no odour for {a.quiet_s:.0f}s (flew past the source)"
+                raise MissionEnd("arrived", why, m.end_action)
             lost_for = None if self.t_last_detection_s is None else t - self.t_last_detection_s
             if self._wide is None and lost_for is not None and lost_for >= m.plume_lost.after_s:
                 pl = m.plume_lost

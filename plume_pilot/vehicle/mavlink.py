@@ -120,6 +120,7 @@ class _Clock:
         self.t_s: float | None = None
         self.mono: float = 0.0
         self.ratio = 1.0
+        self.measured = False
         self._hist: deque[tuple[float, float]] = deque()
 
     def update(self, t_s: float, mono: float) -> None:
@@ -135,6 +136,7 @@ class _Clock:
         m0, t0 = self._hist[0]
         if mono - m0 > 0.2 and t_s > t0:
             self.ratio = min(200.0, max(0.2, (t_s - t0) / (mono - m0)))
+            self.measured = True
 
     def now(self, mono: float | None = None) -> float:
         if self.t_s is None:
@@ -239,10 +241,12 @@ class MavlinkVehicle(Vehicle):
                 self._cond.wait(min(left, 0.5))
                 if self._hb_mono is None and not self.url.startswith("udpin"):
                     self._send_heartbeat()
-            # Wait briefly for vehicle time and a position (wall: there is no ratio yet).
+            # Wait briefly for vehicle time, a position, and a measured vehicle/wall time
+            # ratio (the stream's cadence depends on it).
             t_wait = time.monotonic() + min(timeout_s, 5.0)
-            while (self.clock.t_s is None or self._pos is None) and time.monotonic() < t_wait:
-                self._cond.wait(0.05)
+            while (self.clock.t_s is None or self._pos is None or not self.clock.measured) \
+                    and time.monotonic() < t_wait:
+                self._cond.wait(0.02)
         self._request_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
         tx = threading.Thread(target=self._stream_loop, name="setpoint-stream", daemon=True)
         tx.start()
@@ -395,29 +399,32 @@ class MavlinkVehicle(Vehicle):
 
     # ------------------------------------------------------------------ stream
     def _stream_loop(self) -> None:
-        next_sp = 0.0
-        next_hb = 0.0
+        # Cadence from the wall clock scaled by the measured vehicle/wall ratio: monotonic,
+        # so a backlog of old telemetry (vehicle time seen jumping back behind the
+        # extrapolation) can never pause the stream.
+        last_sp = last_hb = -math.inf
         while not self._closed.is_set():
             mono = time.monotonic()
             with self._lock:
-                now = self.clock.now(mono)
                 ratio = self.clock.ratio
                 streaming = self._streaming
                 sp = self._setpoint
                 stamp_ms = int((self.clock.t_s or 0.0) * 1000)
-            if now >= next_hb or now < next_hb - 5:
-                self._send_heartbeat()
-                next_hb = now + 1.0
+                now = self.clock.now(mono)
             period = 1.0 / self.setpoint_rate_hz
-            if streaming and (now >= next_sp or now < next_sp - 5):
+            if (mono - last_hb) * ratio >= 1.0:
+                self._send_heartbeat()
+                last_hb = mono
+            if streaming and (mono - last_sp) * ratio >= period:
                 self._send(self.conn.mav.set_position_target_local_ned_send, stamp_ms & 0xFFFFFFFF,
                            self.target_system, self.target_component, mavlink.MAV_FRAME_LOCAL_NED,
                            VELOCITY_ONLY_MASK, 0, 0, 0, sp[0], sp[1], sp[2], 0, 0, 0, 0, 0)
-                if self.sessions:
-                    self.sessions[-1].append(now)
-                next_sp = max(next_sp + period, now + 0.5 * period)
-            wake = min(next_sp if streaming else next_hb, next_hb)
-            self._closed.wait(min(0.02, max(0.0005, (wake - now) / ratio)))
+                last_sp = mono
+                with self._lock:
+                    if self.sessions:
+                        self.sessions[-1].append(now)
+            due = min(last_sp + period / ratio if streaming else math.inf, last_hb + 1.0 / ratio)
+            self._closed.wait(min(0.02, max(0.0005, due - time.monotonic())))
 
     def set_velocity(self, north_m_s: float, east_m_s: float, down_m_s: float) -> None:
         with self._lock:
@@ -485,6 +492,9 @@ class MavlinkVehicle(Vehicle):
             with self._lock:
                 self._mode_request = None
             raise
+        self._confirm_mode(mode, confirm_s)
+
+    def _confirm_mode(self, mode: Mode, confirm_s: float = 2.0) -> None:
         # Wait for the heartbeat to show it (vehicle time), so a later different mode is
         # somebody else's doing.
         with self._cond:
@@ -500,6 +510,14 @@ class MavlinkVehicle(Vehicle):
         if self.autopilot is Autopilot.ARDUPILOT and self._mode is not Mode.OFFBOARD:
             self._set_mode(Mode.OFFBOARD)  # ArduPilot takes off from GUIDED
         self._command("arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, retries=0)
+        # The heartbeat (1 Hz) is the source of truth for the armed flag: wait for it.
+        with self._cond:
+            t0, w0 = self.clock.now(), time.monotonic()
+            while not self._armed and self.clock.now() - t0 < 2.5 \
+                    and time.monotonic() - w0 < _ACK_WALL_BACKSTOP_S:
+                self._cond.wait(0.01)
+            if not self._armed:
+                raise CommandRejected("arm", "accepted but the vehicle does not report armed")
 
     def takeoff(self, altitude_m: float) -> None:
         nan = float("nan")
@@ -544,22 +562,22 @@ class MavlinkVehicle(Vehicle):
     def hold(self) -> None:
         self._hand_over(Mode.HOLD)
 
-    def land(self) -> None:
+    def _nav_command(self, name: str, mode: Mode, command: int, *params: float) -> None:
         with self._lock:
             self._in_control = False
+            self._mode_request = (mode, self.clock.now())
         try:
-            self._command("land", mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, float("nan"), float("nan"),
-                          float("nan"), float("nan"))
+            self._command(name, command, *params)
+            self._confirm_mode(mode)
         finally:
             self.stop_commanding()
 
+    def land(self) -> None:
+        nan = float("nan")
+        self._nav_command("land", Mode.LAND, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
+
     def return_to_launch(self) -> None:
-        with self._lock:
-            self._in_control = False
-        try:
-            self._command("rtl", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
-        finally:
-            self.stop_commanding()
+        self._nav_command("rtl", Mode.RTL, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     # ------------------------------------------------------------------ stats
     def stream_stats(self) -> dict:
