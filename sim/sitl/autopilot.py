@@ -194,6 +194,7 @@ class Autopilot:
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
+            mavlink.MAVLINK_MSG_ID_PING: self._on_ping,
         }
         self._builders = {
             "HEARTBEAT": self._msg_heartbeat,
@@ -623,6 +624,12 @@ class Autopilot:
         if t_ms > 0 and (self.last_echo_ms is None or t_ms > self.last_echo_ms):
             self.last_echo_ms = t_ms
 
+    def _on_ping(self, msg) -> None:
+        # A ping request (target 0/0) is answered to its sender with the same seq/time.
+        if msg.target_system == 0 and msg.target_component == 0:
+            self._send(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                            msg.get_srcComponent()))
+
     def _on_timesync(self, msg) -> None:
         if msg.tc1 == 0:
             # A request: answer with our (sim) time in ns.
@@ -662,7 +669,7 @@ class Autopilot:
             self.count("rx_param_rejected")
             self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: {reason}"[:50])
         else:
-            self._event("param_set", name=name, value=self.params[name])
+            self._event("param_set", param=name, value=self.params[name])
         # Answer with the value now in force (unchanged if refused), as PX4/ArduPilot do.
         self._send(self._msg_param(name))
 
@@ -1004,7 +1011,7 @@ class Autopilot:
         n, e = self.wind_estimate_ne()
         s = self.scenario.sensors.wind_noise_m_s
         alt = self.scenario.home.alt_m - self.pos[2]
-        return self.mav.wind_cov_encode(self.t_us, n, e, 0.0, 2 * s * s, 0.0, alt, s, 0.0)
+        return self.mav.wind_cov_encode(self.t_us, n, e, 0.0, s, 0.0, alt, s, 0.0)
 
     def _msg_wind(self):
         f = self.scenario.faults

@@ -1,0 +1,253 @@
+"""Helpers for the SITL tests: an in-process harness around the stepped core, and a
+pymavlink UDP client for a SITL subprocess. Nothing here sleeps on the wall clock to wait
+for the simulator: waits are on conditions, with timeouts."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim.sitl import Autopilot, Scenario
+from sim.sitl.link import Codec, Packer
+
+REPO = Path(__file__).resolve().parent.parent
+VEL_ONLY = 0b110111000111  # ignore position, acceleration, yaw, yaw rate
+NAN = float("nan")
+
+
+def scenario(**changes) -> Scenario:
+    """A small test world: source at 2 m, vehicle 20 m downwind (wind from the west)."""
+    from sim.config import WorldConfig
+    from sim.plume import PlumeParams
+    from sim.wind import WindParams
+
+    base = Scenario(
+        world=WorldConfig(wind=WindParams(), plume=PlumeParams(source_height_m=2.0)),
+        source_ned_m=[0.0, 0.0, -2.0], vehicle_start_ned_m=[0.0, 20.0, 0.0])
+    return dataclasses.replace(base, **changes)
+
+
+class Harness:
+    """Drive an ``Autopilot`` in process, as a client would, in exact sim time."""
+
+    def __init__(self, sc: Scenario | None = None, flavour: str = "px4", seed: int = 0) -> None:
+        self.truth: list[dict] = []
+        self.ap = Autopilot(sc or scenario(), flavour, seed=seed, truth_sink=self.truth.append)
+        self.cli = mavlink.MAVLink(None, 255, 190)
+        self.rx: list = []  # (t_s, msg)
+        self.stream: tuple[float, float, float] | None = None
+        self.stream_period_s = 0.05
+        self._next_sp_us = 0
+
+    def send(self, msg) -> None:
+        self.ap.handle(msg)
+        self._collect()
+
+    def _collect(self) -> None:
+        t = self.ap.t_s
+        self.rx.extend((t, m) for m in self.ap.take_outbox())
+
+    def run(self, seconds: float) -> None:
+        n = int(round(seconds / self.ap.scenario.step_s))
+        for _ in range(n):
+            if self.stream is not None and self.ap.t_us >= self._next_sp_us:
+                self._next_sp_us = self.ap.t_us + int(round(self.stream_period_s * 1e6))
+                self.send(self.setpoint_msg(*self.stream))
+            self.ap.step()
+            self._collect()
+
+    def run_until(self, pred, max_s: float) -> bool:
+        n = int(round(max_s / self.ap.scenario.step_s))
+        for _ in range(n):
+            if pred():
+                return True
+            self.run(self.ap.scenario.step_s)
+        return pred()
+
+    def setpoint_msg(self, vn: float, ve: float, vd: float, mask: int = VEL_ONLY,
+                     frame: int = mavlink.MAV_FRAME_LOCAL_NED, pos=(0.0, 0.0, 0.0), yaw: float = 0.0,
+                     yaw_rate: float = 0.0):
+        return self.cli.set_position_target_local_ned_encode(
+            self.ap.time_boot_ms, 1, 1, frame, mask, pos[0], pos[1], pos[2], vn, ve, vd, 0, 0, 0,
+            yaw, yaw_rate)
+
+    def command(self, cmd: int, *params: float, target: int = 1):
+        p = list(params) + [0.0] * (7 - len(params))
+        n0 = len(self.rx)
+        self.send(self.cli.command_long_encode(target, 1, cmd, 0, *p))
+        acks = [m for _, m in self.rx[n0:] if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+        return acks[-1].result if acks else None
+
+    def messages(self, mtype: str, since_s: float = -1.0) -> list:
+        return [(t, m) for t, m in self.rx if m.get_type() == mtype and t >= since_s]
+
+    def events(self, name: str) -> list[dict]:
+        return [r for r in self.truth if r.get("type") == "event" and r["event"] == name]
+
+    # -- flight recipes ---------------------------------------------------------------
+    def arm_and_takeoff(self, alt_m: float = 2.0) -> None:
+        ap = self.ap
+        self.run(ap.scenario.vehicle.prearm_delay_s + 0.05)
+        if ap.flavour == "px4":
+            assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+            assert self.command(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN,
+                                ap.scenario.home.alt_m + alt_m) == mavlink.MAV_RESULT_ACCEPTED
+        else:
+            assert self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == mavlink.MAV_RESULT_ACCEPTED
+            assert self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+            assert self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m) == \
+                mavlink.MAV_RESULT_ACCEPTED
+        assert self.run_until(lambda: abs(-ap.pos[2] - alt_m) < 0.15, 20.0)
+        self.run(1.0)
+
+    def start_offboard(self, vel=(0.0, 0.0, 0.0)) -> None:
+        self.stream = vel
+        self.run(0.5)
+        if self.ap.flavour == "px4":
+            assert self.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == mavlink.MAV_RESULT_ACCEPTED
+
+
+def free_udp_port() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def sitl_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "plume_pilot.cli", "sitl", *args]
+
+
+class UdpClient:
+    """A pymavlink client bound on a free loopback port; the SITL subprocess udpouts to it."""
+
+    def __init__(self, signing_key: bytes | None = None, sysid: int = 255, compid: int = 190) -> None:
+        self.sock = free_udp_port()
+        self.port = self.sock.getsockname()[1]
+        self.codec = Codec(signing_key)
+        self.packer = Packer(sysid, compid, signing_key)
+        self.peer = None
+        self.vehicle_ms = 0
+        self.last: dict[str, object] = {}
+        self.log: list = []  # (vehicle_ms, msg)
+        self.stream: tuple[float, float, float] | None = None
+        self._next_sp_ms = 0
+        self.sent_setpoints: list[int] = []  # vehicle ms of each setpoint sent
+        self.proc: subprocess.Popen | None = None
+        self.stderr_path: Path | None = None
+
+    def start(self, *args: str, tmp_path: Path) -> subprocess.Popen:
+        self.stderr_path = tmp_path / f"sitl_{self.port}.err"
+        with open(self.stderr_path, "w") as err:
+            self.proc = subprocess.Popen(sitl_cmd("--mavlink", f"udpout:127.0.0.1:{self.port}", *args),
+                                         cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True,
+                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        return self.proc
+
+    def close(self) -> None:
+        try:
+            if self.proc is not None and self.proc.poll() is None:
+                self.proc.terminate()
+                try:
+                    self.proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait()
+        finally:
+            if self.proc is not None and self.proc.stdout:
+                self.proc.stdout.close()
+            self.sock.close()
+
+    def send(self, msg) -> None:
+        if self.peer is not None:
+            self.sock.sendto(self.packer.pack(msg), self.peer)
+
+    def pump(self, timeout_s: float = 0.05) -> None:
+        r, _, _ = select.select([self.sock], [], [], timeout_s)
+        while r:
+            data, self.peer = self.sock.recvfrom(65535)
+            for m in self.codec.feed(data):
+                tb = getattr(m, "time_boot_ms", None)
+                if tb is not None:
+                    self.vehicle_ms = max(self.vehicle_ms, tb)
+                self.last[m.get_type()] = m
+                self.log.append((self.vehicle_ms, m))
+            r, _, _ = select.select([self.sock], [], [], 0)
+        if self.stream is not None and self.peer is not None and self.vehicle_ms >= self._next_sp_ms:
+            self._next_sp_ms = self.vehicle_ms - self.vehicle_ms % 50 + 50
+            self.send(self.setpoint(*self.stream))
+            self.sent_setpoints.append(self.vehicle_ms)
+
+    def setpoint(self, vn: float, ve: float, vd: float):
+        return self.packer.mav.set_position_target_local_ned_encode(
+            self.vehicle_ms, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, VEL_ONLY, 0, 0, 0, vn, ve, vd, 0, 0, 0, 0, 0)
+
+    def wait(self, pred, timeout_s: float = 20.0, what: str = "condition") -> None:
+        t0 = time.monotonic()
+        while not pred():
+            if self.proc is not None and self.proc.poll() is not None:
+                raise AssertionError(f"SITL exited ({self.proc.returncode}) while waiting for {what}: "
+                                     f"{self.stderr_path.read_text() if self.stderr_path else ''}")
+            if time.monotonic() - t0 > timeout_s:
+                raise AssertionError(f"timed out waiting for {what} (vehicle t={self.vehicle_ms} ms)")
+            self.pump()
+
+    def wait_vehicle_s(self, t_s: float, timeout_s: float = 30.0) -> None:
+        self.wait(lambda: self.vehicle_ms >= t_s * 1000, timeout_s, f"vehicle time {t_s}")
+
+    def command(self, cmd: int, *params: float, timeout_s: float = 10.0) -> int:
+        p = list(params) + [0.0] * (7 - len(params))
+        n0 = len(self.log)
+        self.send(self.packer.mav.command_long_encode(1, 1, cmd, 0, *p))
+        box = {}
+
+        def acked() -> bool:
+            for _, m in self.log[n0:]:
+                if m.get_type() == "COMMAND_ACK" and m.command == cmd:
+                    box["r"] = m.result
+                    return True
+            return False
+
+        self.wait(acked, timeout_s, f"ACK of command {cmd}")
+        return box["r"]
+
+    def heartbeat_mode(self) -> int | None:
+        hb = self.last.get("HEARTBEAT")
+        return None if hb is None else hb.custom_mode
+
+    def armed(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def position(self):
+        return self.last.get("LOCAL_POSITION_NED")
+
+    def connect(self, timeout_s: float = 20.0) -> None:
+        self.wait(lambda: "HEARTBEAT" in self.last, timeout_s, "first HEARTBEAT")
+
+
+def read_truth(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+def finite(*v: float) -> bool:
+    return all(math.isfinite(x) for x in v)
