@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -161,9 +162,33 @@ def run_demo(mission_path: Path = DEMO_MISSION, scenario_path: Path = DEMO_SCENA
     png = out / "flight.png"
     if plot:
         plot_flight(png, scenario_path, states, seed)
-    success = bool(final and any(final.get("success", {}).values()))
+    verdict = judge(res.summary, states, final)
+    (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
     return {"pilot": res.summary, "truth_final": final, "truth_events": events, "out_dir": str(out),
-            "png": str(png) if plot else None, "success": success, "sitl_returncode": sitl.returncode}
+            "png": str(png) if plot else None, "success": verdict["success"], "verdict": verdict,
+            "sitl_returncode": sitl.returncode}
+
+
+def judge(summary: dict, states: list[dict], final: dict | None) -> dict:
+    """The ground truth's verdict on the search (up to the pilot's end of mission, so a
+    return-to-launch afterwards cannot count): closest approach to the source, and the
+    paper's criterion, crossing the source line (x = 0) within a radius."""
+    t_end = summary["times_s"]["end"] or 0.0
+    during = [s for s in states if s["t_s"] <= t_end + 1e-6]
+    closest = min((math.hypot(*s["plume_xy_m"]) for s in during), default=float("nan"))
+    radii = sorted(float(r) for r in (final or {}).get("success", {}) or {"2.0": 0})
+    t_x = (final or {}).get("crossing_t_s")
+    crossed = t_x is not None and t_x <= t_end + 1e-6
+    y_x = (final or {}).get("crossing_plume_y_m") if crossed else None
+    radius = radii[-1] if radii else 2.0
+    return {
+        "search_end_s": t_end, "closest_approach_m": closest, "success_radius_m": radius,
+        "crossed_source_line": crossed, "crossing_y_m": y_x,
+        "crossing_success": {str(r): bool(crossed and abs(y_x) <= r) for r in radii},
+        "arrival_declared": summary["outcome"] == "arrived",
+        "success": bool(summary["outcome"] == "arrived" and closest <= radius),
+        "autopilot_failsafes": (final or {}).get("failsafes", []),
+    }
 
 
 def _handler(args: argparse.Namespace) -> int:
@@ -179,22 +204,20 @@ def _handler(args: argparse.Namespace) -> int:
     except VehicleError as e:
         print(f"plume-pilot demo: {e} (SITL log in the output directory)", file=sys.stderr)
         return 3
-    p, f = r["pilot"], r["truth_final"]
+    p, f, v = r["pilot"], r["truth_final"], r["verdict"]
     print(f"pilot: {p['outcome']} ({p['reason']}); {p['autopilot']}, end action {p['end_action']}")
     if f is None:
         print("truth: no final record from the SITL")
         return 3
-    succ = ", ".join(f"{k} m: {'yes' if v else 'no'}" for k, v in f.get("success", {}).items())
-
-    def num(key: str, fmt: str) -> str:
-        v = f.get(key)
-        return format(v, fmt) if isinstance(v, (int, float)) else "n/a"
-    print(f"truth: closest approach to the source {num('closest_approach_m', '.2f')} m; "
-          f"crossed the source line: {f.get('crossed_source_line')}; success within {succ}; "
-          f"time of flight {num('time_of_flight_s', '.1f')} s; failsafes {f.get('failsafes') or 'none'}")
-    print(f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl"
+    cross = (f"crossed the source line at y = {v['crossing_y_m']:+.2f} m" if v["crossed_source_line"]
+             else "did not cross the source line")
+    print(f"truth: closest approach to the source during the search {v['closest_approach_m']:.2f} m "
+          f"(success radius {v['success_radius_m']:g} m); {cross}; "
+          f"autopilot failsafes: {', '.join(v['autopilot_failsafes']) or 'none'}")
+    print(f"result: {'SUCCESS' if v['success'] else 'NOT REACHED'}")
+    print(f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl, verdict.json"
           f"{', flight.png' if r['png'] else ''})")
-    return 0 if r["success"] and p["outcome"] == "arrived" else 1
+    return 0 if v["success"] else 1
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

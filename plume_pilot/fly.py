@@ -138,15 +138,18 @@ def fly_mission(mission: Mission, vehicle: Vehicle, log_dir: Path | None = None,
                                on_event=status.event)
         status.event(vehicle.telemetry().t_s, f"connected: {vehicle.autopilot.value} "
                      f"mode {vehicle.telemetry().mode_name}")
-        watcher = None
+        done = threading.Event()
         if stop_event is not None:
             def watch() -> None:
-                while not stop_event.wait(0.05):
-                    pass
-                runner.stop()
-            watcher = threading.Thread(target=watch, daemon=True)
-            watcher.start()
-        outcome = runner.run()
+                while not done.is_set():
+                    if stop_event.wait(0.05):
+                        runner.stop()
+                        return
+            threading.Thread(target=watch, daemon=True).start()
+        try:
+            outcome = runner.run()
+        finally:
+            done.set()
         stream = vehicle.stream_stats()
     finally:
         log.close()

@@ -416,6 +416,7 @@ class Sample:
     t_s: float
     phase: str
     nav_phase: str
+    pos_t_s: float
     north_m: float
     east_m: float
     down_m: float
@@ -592,7 +593,8 @@ class MissionRunner:
         v = tel.velocity_ned_m_s or (math.nan,) * 3
         w = tel.wind_ned_m_s or (math.nan, math.nan)
         s = Sample(t_s=tel.t_s, phase=self.phase.value, nav_phase=self._nav_phase.name,
-                   north_m=p[0], east_m=p[1], down_m=p[2], vn_m_s=v[0], ve_m_s=v[1], vd_m_s=v[2],
+                   pos_t_s=_nan(tel.position_t_s), north_m=p[0], east_m=p[1], down_m=p[2],
+                   vn_m_s=v[0], ve_m_s=v[1], vd_m_s=v[2],
                    odour=_nan(tel.odour), odour_age_s=_nan(tel.odour_age_s), detected=detected,
                    wind_n_m_s=w[0], wind_e_m_s=w[1], cmd_n_m_s=self._cmd[0], cmd_e_m_s=self._cmd[1],
                    cmd_d_m_s=self._cmd[2], mode=tel.mode_name, battery_pct=_nan(tel.battery_pct),

@@ -55,7 +55,8 @@ def wind_const(t, ned):
     return WIND
 
 
-BASE = {"strategy": {"ground_speed_m_s": 1.0}, "arrival": {"odour_level": 3.0, "min_fraction": 0.3, "window_s": 2.0},
+BASE = {"strategy": {"ground_speed_m_s": 1.0},
+        "arrival": {"odour_level": 3.0, "min_fraction": 0.3, "window_s": 2.0},
         "max_mission_time_s": 120}
 
 

@@ -85,6 +85,8 @@ class Telemetry:
     heartbeat_age_s: float | None
     link_ok: bool
     ready_to_arm: bool = True
+    # Vehicle time of the position/velocity sample itself (may be older than t_s).
+    position_t_s: float | None = None
 
     @property
     def altitude_m(self) -> float | None:

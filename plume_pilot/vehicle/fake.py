@@ -171,7 +171,7 @@ class FakeVehicle(Vehicle):
             wind_age_s=None if self.wind_t is None else now - self.wind_t,
             odour=self.odour, odour_age_s=None if self.odour_t is None else now - self.odour_t,
             heartbeat_age_s=hb_age, link_ok=not self._link_down(),
-            ready_to_arm=self.t_s >= self.faults.not_ready_until_s,
+            ready_to_arm=self.t_s >= self.faults.not_ready_until_s, position_t_s=now,
         )
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:

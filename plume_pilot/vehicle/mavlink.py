@@ -131,7 +131,7 @@ class _Clock:
             return
         self.t_s, self.mono = t_s, mono
         self._hist.append((mono, t_s))
-        while len(self._hist) > 2 and mono - self._hist[0][0] > 2.0:
+        while len(self._hist) > 2 and mono - self._hist[0][0] > 0.6:
             self._hist.popleft()
         m0, t0 = self._hist[0]
         if mono - m0 > 0.2 and t_s > t0:
@@ -153,7 +153,7 @@ class MavlinkVehicle(Vehicle):
     """
 
     def __init__(self, url: str = "udpin:0.0.0.0:14540", *, tlog: str | Path | None = None,
-                 setpoint_rate_hz: float = 20.0, source_system: int = 245,
+                 setpoint_rate_hz: float = 25.0, source_system: int = 245,
                  source_component: int = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER) -> None:
         self.url = normalize_url(url)
         self.setpoint_rate_hz = setpoint_rate_hz
@@ -177,6 +177,7 @@ class MavlinkVehicle(Vehicle):
         self._landed = LandedState.UNDEFINED
         self._pos = None
         self._vel = None
+        self._pos_t: float | None = None
         self._battery = None
         self._wind = None
         self._wind_t = None
@@ -192,6 +193,8 @@ class MavlinkVehicle(Vehicle):
         self._streaming = False
         self._setpoint = (0.0, 0.0, 0.0)
         self._stream_started_vt: float | None = None
+        self._last_sp_mono = -math.inf
+        self._last_sp_stamp = -math.inf
         self._in_control = False
         self._mode_request: tuple[Mode, float] | None = None
         # Vehicle times of the setpoints sent, one list per continuous stream session.
@@ -301,6 +304,7 @@ class MavlinkVehicle(Vehicle):
             with self._cond:
                 self._handle(msg, mono)
                 self._cond.notify_all()
+            self._send_setpoint_if_due(mono, from_rx=True)
 
     def _handle(self, msg, mono: float) -> None:
         typ = msg.get_type()
@@ -340,6 +344,7 @@ class MavlinkVehicle(Vehicle):
         if typ == "LOCAL_POSITION_NED":
             self._pos = (msg.x, msg.y, msg.z)
             self._vel = (msg.vx, msg.vy, msg.vz)
+            self._pos_t = msg.time_boot_ms / 1000.0
         elif typ == "NAMED_VALUE_FLOAT":
             name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
             if name.rstrip("\x00") == "ODOR":
@@ -383,6 +388,7 @@ class MavlinkVehicle(Vehicle):
                 odour=self._odour,
                 odour_age_s=None if self._odour_t is None else max(0.0, now - self._odour_t),
                 heartbeat_age_s=hb_age, link_ok=hb_age is not None and hb_age < 3.0,
+                position_t_s=self._pos_t,
             )
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
@@ -398,32 +404,41 @@ class MavlinkVehicle(Vehicle):
         return self.telemetry()
 
     # ------------------------------------------------------------------ stream
+    def _send_setpoint_if_due(self, mono: float, from_rx: bool) -> None:
+        """Send the current setpoint if one is due. Two triggers, both in vehicle time:
+        (1) the wall time since the last send scaled by the measured vehicle/wall ratio
+        (monotonic, so a backlog of old telemetry cannot pause the stream); (2) from the
+        receiver, the newest vehicle time seen has advanced a period past the last stamp
+        sent (exact even when the ratio estimate lags a change of simulation speed)."""
+        period = 1.0 / self.setpoint_rate_hz
+        with self._lock:
+            if not self._streaming:
+                return
+            t_seen = self.clock.t_s or 0.0
+            by_wall = (mono - self._last_sp_mono) * self.clock.ratio >= period
+            by_vt = from_rx and t_seen - self._last_sp_stamp >= period
+            if not (by_wall or by_vt):
+                return
+            self._last_sp_mono, self._last_sp_stamp = mono, t_seen
+            sp = self._setpoint
+            if self.sessions:
+                self.sessions[-1].append(self.clock.now(mono))
+        self._send(self.conn.mav.set_position_target_local_ned_send, int(t_seen * 1000) & 0xFFFFFFFF,
+                   self.target_system, self.target_component, mavlink.MAV_FRAME_LOCAL_NED,
+                   VELOCITY_ONLY_MASK, 0, 0, 0, sp[0], sp[1], sp[2], 0, 0, 0, 0, 0)
+
     def _stream_loop(self) -> None:
-        # Cadence from the wall clock scaled by the measured vehicle/wall ratio: monotonic,
-        # so a backlog of old telemetry (vehicle time seen jumping back behind the
-        # extrapolation) can never pause the stream.
-        last_sp = last_hb = -math.inf
+        last_hb = -math.inf
+        period = 1.0 / self.setpoint_rate_hz
         while not self._closed.is_set():
             mono = time.monotonic()
-            with self._lock:
-                ratio = self.clock.ratio
-                streaming = self._streaming
-                sp = self._setpoint
-                stamp_ms = int((self.clock.t_s or 0.0) * 1000)
-                now = self.clock.now(mono)
-            period = 1.0 / self.setpoint_rate_hz
+            ratio = self.clock.ratio
             if (mono - last_hb) * ratio >= 1.0:
                 self._send_heartbeat()
                 last_hb = mono
-            if streaming and (mono - last_sp) * ratio >= period:
-                self._send(self.conn.mav.set_position_target_local_ned_send, stamp_ms & 0xFFFFFFFF,
-                           self.target_system, self.target_component, mavlink.MAV_FRAME_LOCAL_NED,
-                           VELOCITY_ONLY_MASK, 0, 0, 0, sp[0], sp[1], sp[2], 0, 0, 0, 0, 0)
-                last_sp = mono
-                with self._lock:
-                    if self.sessions:
-                        self.sessions[-1].append(now)
-            due = min(last_sp + period / ratio if streaming else math.inf, last_hb + 1.0 / ratio)
+            self._send_setpoint_if_due(mono, from_rx=False)
+            due = min(self._last_sp_mono + period / ratio if self._streaming else math.inf,
+                      last_hb + 1.0 / ratio)
             self._closed.wait(min(0.02, max(0.0005, due - time.monotonic())))
 
     def set_velocity(self, north_m_s: float, east_m_s: float, down_m_s: float) -> None:

@@ -1,0 +1,272 @@
+"""End to end against the bundled SITL (PX4 and ArduPilot flavours), judged by the SITL's
+ground truth, not by the pilot's own word. Each test starts the SITL as a subprocess on a
+free loopback port at a high speed factor and stops it; faults come from the scenario's
+``faults:``. Short scenarios keep these fast."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+import yaml
+from pymavlink import mavutil
+
+from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, ROOT, SitlProcess, read_truth
+from plume_pilot.fly import fly_mission
+from plume_pilot.mission import load_mission
+from plume_pilot.vehicle.mavlink import MavlinkVehicle
+
+SPEED = 20.0
+# Backstop: the SITL exits by itself after this much sim time (10 s wall at 20x).
+DURATION_S = 200.0
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+# Closer than the demo (8 m downwind) and short: the failsafe tests need a flight, not a search.
+SCENARIO = _merge(yaml.safe_load(DEMO_SCENARIO.read_text()), {"vehicle_start_ned_m": [0.2, 8.0, 0.0]})
+MISSION = yaml.safe_load(DEMO_MISSION.read_text())
+
+
+def write_files(tmp: Path, scenario: dict | None = None, mission: dict | None = None) -> tuple[Path, Path]:
+    sp, mp = tmp / "scenario.yaml", tmp / "mission.yaml"
+    sp.write_text(yaml.safe_dump(_merge(SCENARIO, scenario or {})))
+    mp.write_text(yaml.safe_dump(_merge(MISSION, mission or {})))
+    return sp, mp
+
+
+def fly(tmp: Path, *, scenario=None, mission=None, autopilot="px4", seed=0, stop_at_s=None):
+    sp, mp = write_files(tmp, scenario, mission)
+    m = load_mission(mp)
+    truth = tmp / "truth.jsonl"
+    vehicle = MavlinkVehicle("udpin:127.0.0.1:0", tlog=tmp / "flight.tlog")
+    port = vehicle.open()
+    stop = threading.Event()
+    if stop_at_s is not None:
+        def trigger() -> None:  # the in-process Ctrl-C, at a vehicle time
+            while not stop.wait(0.01):
+                if vehicle.telemetry().t_s >= stop_at_s:
+                    stop.set()
+        threading.Thread(target=trigger, daemon=True).start()
+    with SitlProcess(sp, port, speed=SPEED, autopilot=autopilot, seed=seed, truth=truth, log=tmp / "sitl.log",
+                     duration_s=DURATION_S):
+        res = fly_mission(m, vehicle, tmp, quiet=True, stop_event=stop if stop_at_s is not None else None)
+    states, events, final = read_truth(truth)
+    assert final is not None, (tmp / "sitl.log").read_text()
+    return res, states, events, final
+
+
+def ev(events, name, **match):
+    return [e for e in events if e["event"] == name and all(e.get(k) == v for k, v in match.items())]
+
+
+def csv_rows(tmp: Path) -> list[dict]:
+    return list(csv.DictReader(open(tmp / "trajectory.csv")))
+
+
+def closest_during(states, t_end_s) -> float:
+    return min(math.hypot(*s["plume_xy_m"]) for s in states if s["t_s"] <= t_end_s)
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_reaches_source(tmp_path, autopilot):
+    res, states, events, final = fly(tmp_path, autopilot=autopilot, seed=3)
+    s = res.summary
+    assert s["outcome"] == "arrived", s["reason"]
+    # The truth: the vehicle came within the scenario's widest success radius of the source
+    # during the search, and the autopilot never had to fail over.
+    assert closest_during(states, s["times_s"]["end"]) <= max(SCENARIO["radii_m"])
+    assert not final["failsafes"]
+    assert final["landed"]
+    assert s["setpoint_stream"]["min_rate_1s_hz"] >= 10
+    # The logs agree with each other and with the tlog.
+    rows = csv_rows(tmp_path)
+    assert len(rows) == s["samples"]
+    assert float(rows[-1]["t_s"]) == pytest.approx(s["times_s"]["log_last"], abs=1e-3)
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    pos = {}
+    n_sp = 0
+    while (m := log.recv_match()) is not None:
+        if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
+            pos[m.time_boot_ms] = (m.x, m.y, m.z)
+        elif m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            n_sp += 1
+    assert n_sp == s["setpoint_stream"]["setpoints_sent"]
+    t_tlog = sorted(pos)
+    assert t_tlog[0] / 1000 <= s["times_s"]["start"] + 0.5 and t_tlog[-1] / 1000 >= s["times_s"]["end"]
+    checked = 0
+    for r in rows[::25]:
+        ms = round(float(r["pos_t_s"]) * 1000)
+        if ms in pos:
+            assert (float(r["north_m"]), float(r["east_m"])) == pytest.approx(pos[ms][:2], abs=1e-3)
+            checked += 1
+    assert checked >= 5
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["outcome"] == "arrived" and saved["exit_code"] == 0
+
+
+def test_odour_silent(tmp_path):
+    res, states, events, final = fly(
+        tmp_path, scenario={"faults": {"odor_silent_after_s": 12.0}},
+        mission={"max_mission_time_s": 35.0, "plume_lost": {"after_s": 8.0, "action": "land"},
+                 "arrival": {"quiet_s": 5.0}})
+    s = res.summary
+    assert "odour_stale" in s["failsafes"]
+    rows = csv_rows(tmp_path)
+    assert not [r for r in rows if float(r["t_s"]) > 13.5 and r["detected"] == "True"]
+    assert s["outcome"] in ("plume_lost", "max_time") and s["exit_code"] == 1
+    assert final["landed"] and not final["failsafes"]
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_wind_missing_holds(tmp_path, autopilot):
+    res, states, events, final = fly(tmp_path, autopilot=autopilot,
+                                     scenario={"faults": {"wind_silent_after_s": 10.0}},
+                                     mission={"max_mission_time_s": 30.0})
+    s = res.summary
+    assert "wind_missing" in s["failsafes"]
+    rows = [r for r in csv_rows(tmp_path) if 14.0 < float(r["t_s"]) < 29.0]
+    assert rows and all(r["phase"] == "WIND_HOLD" for r in rows)
+    still = [st for st in states if 16.0 < st["t_s"] < 29.0]
+    assert still and max(math.hypot(*st["vel_ned_m_s"][:2]) for st in still) < 0.1
+    assert s["outcome"] == "max_time" and final["landed"] and not final["failsafes"]
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_link_drop_and_restore(tmp_path, autopilot):
+    res, states, events, final = fly(
+        tmp_path, autopilot=autopilot,
+        scenario={"faults": {"link_drop": {"start_s": 12.0, "duration_s": 5.0}}},
+        mission={"max_mission_time_s": 35.0, "failsafes": {"link_timeout_s": 1.5}})
+    s = res.summary
+    assert "link_lost" in s["failsafes"]
+    # The autopilot's own failsafe acted during the drop...
+    if autopilot == "px4":
+        assert ev(events, "offboard_loss_failsafe")
+        back = [e for e in ev(events, "mode_change", to="OFFBOARD", cause="command") if e["t_s"] > 17.0]
+        assert back, "did not resume offboard after the link came back"
+    else:
+        assert ev(events, "guided_timeout")
+    # ...and the pilot resumed: setpoints again after the drop.
+    rows = [r for r in csv_rows(tmp_path) if float(r["t_s"]) > 20.0 and r["phase"] == "SEARCH"]
+    assert rows
+    assert s["outcome"] in ("max_time", "arrived", "plume_lost")
+    assert final["landed"]
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_offboard_refused(tmp_path, autopilot):
+    res, states, events, final = fly(tmp_path, autopilot=autopilot,
+                                     scenario={"faults": {"refuse_offboard": True}})
+    s = res.summary
+    assert s["exit_code"] == 3 and s["outcome"] in ("command_rejected", "arming_denied")
+    assert not ev(events, "mode_change", to="OFFBOARD") and not ev(events, "mode_change", to="GUIDED")
+    assert not ev(events, "armed") or not ev(events, "mode_change", cause="command")
+
+
+def test_arming_denied(tmp_path):
+    res, states, events, final = fly(tmp_path, scenario={"faults": {"deny_arming": True}})
+    assert res.summary["outcome"] == "arming_denied" and res.summary["exit_code"] == 3
+    assert not ev(events, "armed") and not ev(events, "liftoff")
+
+
+@pytest.mark.parametrize("autopilot,mode", [("px4", "POSCTL"), ("ardupilot", "LOITER")])
+def test_mode_taken_over(tmp_path, autopilot, mode):
+    res, states, events, final = fly(tmp_path, autopilot=autopilot,
+                                     scenario={"faults": {"mode_takeover": {"at_s": 14.0, "mode": mode}}})
+    s = res.summary
+    assert s["outcome"] == "mode_changed" and s["exit_code"] == 1
+    # Not fought: no commanded mode change after the takeover, and the stream stopped.
+    t_take = ev(events, "mode_takeover")[0]["t_s"]
+    assert not [e for e in ev(events, "mode_change", cause="command") if e["t_s"] > t_take]
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    last_sp = 0
+    while (m := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        last_sp = m.time_boot_ms / 1000
+    assert last_sp <= t_take + 0.5
+    assert final["armed"] and not final["landed"]  # still flying, in the RC pilot's hands
+
+
+def test_geofence_breach(tmp_path):
+    # A transit waypoint beyond a small fence: setpoints are clamped at the fence, but with no
+    # margin and an abrupt clamp the vehicle's inertia carries it out: a breach -> land.
+    res, states, events, final = fly(
+        tmp_path, mission={"transit": {"north_m": 0.2, "east_m": 0.0, "speed_m_s": 2.5},
+                           "geofence": {"radius_m": 3.0, "margin_m": 0.0, "brake_time_s": 0.05,
+                                        "action": "land"}})
+    s = res.summary
+    assert s["outcome"] == "geofence" and s["end_action"] == "land" and s["exit_code"] == 1
+    # Clamped: it never got anywhere near the waypoint (8 m away).
+    assert max(8.0 - st["plume_xy_m"][0] for st in states) < 4.5
+    assert ev(events, "mode_change", to="AUTO.LAND") and final["landed"]
+
+
+def test_low_battery_returns(tmp_path):
+    res, states, events, final = fly(
+        tmp_path, scenario={"battery": {"start_pct": 45.0, "drain_pct_per_s": 1.0, "low_pct": 20.0}},
+        mission={"battery": {"low_pct": 35.0, "action": "rtl"}})
+    s = res.summary
+    assert s["outcome"] == "low_battery" and s["end_action"] == "rtl" and s["exit_code"] == 1
+    assert ev(events, "mode_change", to="AUTO.RTL", cause="command")
+    assert s["times_s"]["end"] < 15.0
+
+
+def test_stop_in_process_holds(tmp_path):
+    res, states, events, final = fly(tmp_path, stop_at_s=12.0)
+    s = res.summary
+    assert s["outcome"] == "interrupted" and s["exit_code"] == 130
+    assert ev(events, "mode_change", to="AUTO.LOITER", cause="command")
+    assert final["armed"] and not final["failsafes"]
+
+
+def test_ctrl_c_cli(tmp_path):
+    """``plume-pilot fly`` as a subprocess, SIGINT once it flies offboard: hold, exit 130,
+    logs written."""
+    sp, mp = write_files(tmp_path)
+    sock_probe = MavlinkVehicle("udpin:127.0.0.1:0")
+    port = sock_probe.open()
+    sock_probe.close()  # a free port for the pilot to bind
+    truth = tmp_path / "truth.jsonl"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    fly_p = subprocess.Popen([sys.executable, "-m", "plume_pilot.cli", "fly", "--connect",
+                              f"udpin://127.0.0.1:{port}", "--mission", str(mp),
+                              "--log", str(tmp_path / "log")],
+                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    lines = []
+    try:
+        with SitlProcess(sp, port, speed=SPEED, truth=truth, log=tmp_path / "sitl.log",
+                         duration_s=DURATION_S):
+            for line in fly_p.stderr:
+                lines.append(line)
+                if "offboard control" in line:
+                    break
+            fly_p.send_signal(signal.SIGINT)
+            out, err = fly_p.communicate(timeout=60)
+    finally:
+        if fly_p.poll() is None:
+            fly_p.kill()
+            fly_p.wait()
+    assert fly_p.returncode == 130, "".join(lines) + err
+    assert "interrupted" in out
+    states, events, final = read_truth(truth)
+    assert ev(events, "mode_change", to="AUTO.LOITER", cause="command")
+    summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+    assert summary["outcome"] == "interrupted"
+    assert (tmp_path / "log" / "flight.tlog").stat().st_size > 1000
