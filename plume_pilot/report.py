@@ -125,6 +125,11 @@ def summarise(flights: dict[str, np.ndarray], groups_cfg: list[dict], radii: lis
                 "n_flights": n_started,
                 "n_never_started": int((sel & ~flights["started"]).sum()),
                 "n_success": int(ok.sum()),
+                # The paper's "fly upwind after the first detection" navigator succeeds exactly
+                # when the flier started within R of the source line: the rate to beat.
+                "straight_upwind_baseline": (
+                    float((np.abs(flights["y0_m"][started]) <= r).mean()) if n_started else None
+                ),
                 "n_crossed": int((started & flights["crossed"]).sum()),
                 "n_not_crossed_by_time_limit": int((started & ~flights["crossed"]).sum()),
                 "metrics": {k: _mean_sd(flights[k][ok]) for k, _ in METRICS},
@@ -252,7 +257,9 @@ def fig_velocity_field(out: Path, snap: dict, label: str) -> None:
     ax.set_xlabel("x (m), downwind")
     ax.set_ylabel("y (m)")
     ax.set_title(
-        f"Fig. 2: instantaneous wind (arrows, 1 m/s = 1 m) and puffs at t = {snap['t_s']:.0f} s; {label}"
+        f"Fig. 2: instantaneous wind (arrows; 1 m/s = 1 m) and puff centres at t = {snap['t_s']:.0f} s\n"
+        f"{label}",
+        fontsize=10,
     )
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
@@ -321,15 +328,26 @@ def fig_paths(out: Path, summary: dict, paths: dict[int, list[dict]], radius: fl
     )
 
 
-def success_series(summary: dict, key: str) -> dict[float, list[tuple[float, float, float]]]:
-    """radius -> [(x, success, sd)] sorted by x; the reference group (if any) at x = 0."""
+def success_series(
+    summary: dict, key: str
+) -> dict[float, list[tuple[float, float, float, float | None, bool]]]:
+    """radius -> [(x, success, sd, straight-upwind baseline, is_reference)] sorted by x; the
+    reference group (if any) is placed at x = 0."""
     res = {}
     for r in summary["config"]["experiment"]["radii_m"]:
         pts = []
         for e in _entries(summary, r):
             x = 0.0 if e["reference"] else _value(e, key)
             if x is not None and e["success_rate"] is not None:
-                pts.append((x, e["success_rate"], e["success_sd"]))
+                pts.append(
+                    (
+                        x,
+                        e["success_rate"],
+                        e["success_sd"],
+                        e.get("straight_upwind_baseline"),
+                        bool(e["reference"]),
+                    )
+                )
         res[r] = sorted(pts)
     return res
 
@@ -341,18 +359,34 @@ def fig_success(out: Path, summary: dict, key: str, ax: Any = None, write: bool 
     if own:
         fig, ax = plt.subplots(figsize=(6, 4.2))
     rows = []
+    xs_all = [p[0] for pts in series.values() for p in pts]
+    span = (max(xs_all) - min(xs_all)) if xs_all else 0.0
     for i, (r, pts) in enumerate(series.items()):
         if not pts:
             continue
-        x, y, sd = map(np.array, zip(*pts, strict=True))
-        off = (i - 1) * 0.08 * (np.ptp(x) / max(len(x), 1) if np.ptp(x) else 0.01)
-        ax.errorbar(x + off, y, yerr=sd, marker="os^"[i % 3], capsize=3, label=f"R = {r:g} m")
-        rows += [[r, xx, yy, ss] for xx, yy, ss in pts]
+        color = f"C{i}"
+        off = (i - 1) * 0.012 * (span or 1.0)
+        sweep = [p for p in pts if not p[4]]
+        ref = [p for p in pts if p[4]]
+        if sweep:
+            x, y, sd = (np.array([p[j] for p in sweep]) for j in range(3))
+            ax.errorbar(
+                x + off, y, yerr=sd, marker="os^"[i % 3], capsize=3, color=color, label=f"R = {r:g} m"
+            )
+            base = [(p[0], p[3]) for p in sweep if p[3] is not None]
+            if base:
+                bx, by = zip(*base, strict=True)
+                ax.plot(bx, by, ls=":", color=color, alpha=0.7, lw=1)
+        for p in ref:
+            ax.errorbar(
+                [p[0] + off], [p[1]], yerr=[p[2]], marker="*", ms=11, capsize=3, color=color, ls="none"
+            )
+        rows += [[r, p[0], p[1], p[2], p[3], p[4]] for p in pts]
+    if any(p[3] is not None for pts in series.values() for p in pts):
+        ax.plot([], [], ls=":", color="0.3", label="straight-upwind baseline (|y0| <= R)")
     if key == COUNTER_KEY:
         ax.axvline(0, color="0.7", lw=0.8)
-        ax.annotate(
-            "t_c strategy", (0, ax.get_ylim()[0]), fontsize=8, xytext=(3, 5), textcoords="offset points"
-        )
+        ax.plot([], [], "*", color="0.3", ms=10, ls="none", label="t_c strategy (reference, at 0)")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("success rate (started flights)")
     ax.set_ylim(0, 1.05)
@@ -360,7 +394,18 @@ def fig_success(out: Path, summary: dict, key: str, ax: Any = None, write: bool 
     if rows:
         ax.legend(fontsize=8)
     if write:
-        _write_csv(out / f"{name}.csv", ["radius_m", key, "success_rate", "success_sd_over_fields"], rows)
+        _write_csv(
+            out / f"{name}.csv",
+            [
+                "radius_m",
+                key,
+                "success_rate",
+                "success_sd_over_fields",
+                "straight_upwind_baseline",
+                "reference",
+            ],
+            rows,
+        )
     if own:
         ax.set_title(
             f"{name.split('_')[0].replace('fig', 'Fig. ')}: success, error bars = SD over fields", fontsize=10
@@ -380,7 +425,7 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
     if allv.size == 0:
         return
     bins = np.linspace(0, np.percentile(allv, 99), 31)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(8.2, 4.5))
     rows, stats = [], []
     for e in entries:
         ti = _value(e, TI_KEY)
@@ -395,8 +440,8 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
     ax.set_xlabel("lateral deviation (-)")
     ax.set_ylabel("PDF")
     ax.set_title(f"Fig. 6: lateral deviation of flights successful at R = {radius:g} m", fontsize=10)
-    ax.legend(fontsize=8, loc="center right")
-    ins = ax.inset_axes([0.55, 0.55, 0.4, 0.4])
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ins = ax.inset_axes([0.55, 0.5, 0.42, 0.45])
     st = np.array(stats)
     ins.errorbar(st[:, 0], st[:, 1], yerr=st[:, 2], marker="o", capsize=2, label="mean")
     ins.plot(st[:, 0], st[:, 2], "s--", ms=3, label="SD")
@@ -430,7 +475,14 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
         rates = [e["success_rate"] for e in es if e["success_rate"] is not None]
         mean = float(np.mean(rates)) if rates else float("nan")
         meas = ", ".join(
-            f"TI {_value(e, TI_KEY):g}: {e['success_rate']:.2f}" for e in es if e["success_rate"] is not None
+            f"TI {_value(e, TI_KEY):g}: {e['success_rate']:.2f}"
+            + (
+                f" (baseline {e['straight_upwind_baseline']:.2f})"
+                if e.get("straight_upwind_baseline") is not None
+                else ""
+            )
+            for e in es
+            if e["success_rate"] is not None
         )
         out.append(
             (
@@ -600,6 +652,11 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
             "",
             "## Fig. 5: success rate vs turbulence intensity (SD over fields)",
             "",
+            "Each cell: success rate of started flights ± SD over fields (in brackets: the straight-"
+            "upwind baseline, the share of started fliers that began within R of the source line, "
+            "i.e. the success of a navigator that only flies upwind). Paper: about 0.8, decreasing "
+            "with TI, lowest at R = 0.15 m.",
+            "",
             "| TI | "
             + " | ".join(f"R = {rr:g} m" for rr in ti["config"]["experiment"]["radii_m"])
             + " | started | never started |",
@@ -611,7 +668,11 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
             cells = []
             for _rr, pts in series.items():
                 p = next((q for q in pts if q[0] == x), None)
-                cells.append("-" if p is None else f"{p[1]:.3f} ± {p[2]:.3f}")
+                cells.append(
+                    "-"
+                    if p is None
+                    else f"{p[1]:.3f} ± {p[2]:.3f}" + (f" ({p[3]:.3f})" if p[3] is not None else "")
+                )
             e = next(e for e in _entries(ti, r) if _value(e, TI_KEY) == x)
             lines.append(
                 f"| {x:g} | " + " | ".join(cells) + f" | {e['n_flights']} | {e['n_never_started']} |"
@@ -712,10 +773,18 @@ def write_combined(out: Path, dirs: list[Path]) -> None:
         rows = []
         for panel, s, key in (("a", me, MEANDER_KEY), ("b", gu, GUST_KEY)):
             for r, pts in success_series(s, key).items():
-                rows += [[panel, key, r, x, y, sd] for x, y, sd in pts]
+                rows += [[panel, key, r, p[0], p[1], p[2], p[3]] for p in pts]
         _write_csv(
             out / "fig7_meandering_gusts.csv",
-            ["panel", "parameter", "radius_m", "value", "success_rate", "success_sd_over_fields"],
+            [
+                "panel",
+                "parameter",
+                "radius_m",
+                "value",
+                "success_rate",
+                "success_sd_over_fields",
+                "straight_upwind_baseline",
+            ],
             rows,
         )
         figures.append("fig7_meandering_gusts.png")
