@@ -13,7 +13,15 @@ def _flights(spec: dict[tuple[int, int], list[tuple[bool, bool]]]) -> dict[str, 
     """{(group, field): [(started, success), ...]} -> flights columns."""
     cols: dict[str, list] = {
         k: []
-        for k in ("group", "field", "started", "crossed", "success_r0.25m", *[m for m, _ in report.METRICS])
+        for k in (
+            "group",
+            "field",
+            "started",
+            "crossed",
+            "success_r0.25m",
+            "y0_m",
+            *[m for m, _ in report.METRICS],
+        )
     }
     for (g, f), fl in spec.items():
         for i, (st, ok) in enumerate(fl):
@@ -22,6 +30,7 @@ def _flights(spec: dict[tuple[int, int], list[tuple[bool, bool]]]) -> dict[str, 
             cols["started"].append(st)
             cols["crossed"].append(ok)
             cols["success_r0.25m"].append(ok)
+            cols["y0_m"].append(0.1 * i * (-1) ** i)
             for m, _ in report.METRICS:
                 cols[m].append(float(i) if st else np.nan)
     return {k: np.array(v) for k, v in cols.items()}
@@ -44,6 +53,8 @@ def test_summary_counts_rates_and_sd_over_fields() -> None:
     assert e["metrics"]["flight_time_s"]["mean"] == pytest.approx(1.5)
     assert e["metrics"]["flight_time_s"]["n"] == 2
     assert e["ti"] == 0.15
+    # Started fliers' |y0|: 0, 0.1, 0.3 (field 0) and 0, 0.1 (field 1): 4 of 5 within R.
+    assert e["straight_upwind_baseline"] == pytest.approx(4 / 5)
 
 
 def _summary(
