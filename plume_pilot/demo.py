@@ -104,8 +104,9 @@ def plot_flight(png: Path, scenario_path: Path, states: list[dict], seed: int = 
     scen = dataconf.load(Scenario, scenario_path)
     xy = np.array([s["plume_xy_m"] for s in states]) if states else np.zeros((0, 2))
     x_hi = max(10.0, float(xy[:, 0].max()) + 3 if len(xy) else 10.0)
+    x_lo = min(-2.0, float(xy[:, 0].min()) - 1 if len(xy) else -2.0)
     y_hi = max(4.0, float(np.abs(xy[:, 1]).max()) + 2 if len(xy) else 4.0)
-    gx, gy = np.meshgrid(np.linspace(-2, x_hi, 120), np.linspace(-y_hi, y_hi, 80))
+    gx, gy = np.meshgrid(np.linspace(x_lo, x_hi, 140), np.linspace(-y_hi, y_hi, 80))
     world = scen.world
     rng = np.random.default_rng(seed)
     wind = WindField.single(world.wind, rng, 120.0)
@@ -163,6 +164,12 @@ def run_demo(mission_path: Path = DEMO_MISSION, scenario_path: Path = DEMO_SCENA
     if plot:
         plot_flight(png, scenario_path, states, seed)
     verdict = judge(res.summary, states, final)
+    est = res.summary["source_estimate"]["ned_m"]
+    if est is not None:
+        from plume_pilot import dataconf
+        from sim.sitl.scenario import Scenario
+        src = dataconf.load(Scenario, scenario_path).source_ned_m
+        verdict["source_estimate_error_m"] = math.hypot(est[0] - src[0], est[1] - src[1])
     (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
     return {"pilot": res.summary, "truth_final": final, "truth_events": events, "out_dir": str(out),
             "png": str(png) if plot else None, "success": verdict["success"], "verdict": verdict,
@@ -214,6 +221,10 @@ def _handler(args: argparse.Namespace) -> int:
     print(f"truth: closest approach to the source during the search {v['closest_approach_m']:.2f} m "
           f"(success radius {v['success_radius_m']:g} m); {cross}; "
           f"autopilot failsafes: {', '.join(v['autopilot_failsafes']) or 'none'}")
+    if "source_estimate_error_m" in v:
+        e = p["source_estimate"]["ned_m"]
+        print(f"pilot's source estimate (strongest odour) N {e[0]:.1f} E {e[1]:.1f}: "
+              f"{v['source_estimate_error_m']:.2f} m from the true source")
     print(f"result: {'SUCCESS' if v['success'] else 'NOT REACHED'}")
     print(f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl, verdict.json"
           f"{', flight.png' if r['png'] else ''})")

@@ -170,6 +170,9 @@ def fly_mission(mission: Mission, vehicle: Vehicle, log_dir: Path | None = None,
         "wall_duration_s": time.time() - t_wall0,
         "samples": len(log.samples),
         "metrics": search_metrics(log.samples, runner),
+        "source_estimate": {"ned_m": list(runner.peak_odour_ned_m) if runner.peak_odour_ned_m else None,
+                            "peak_odour": runner.peak_odour,
+                            "how": "position of the strongest odour reading"},
         "setpoint_stream": {k: v for k, v in stream.items() if k != "commands"},
     }
     if log_dir is not None:

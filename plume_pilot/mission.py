@@ -468,6 +468,9 @@ class MissionRunner:
         self.t_search_s: float | None = None
         self.t_first_detection_s: float | None = None
         self.t_last_detection_s: float | None = None
+        # The pilot's estimate of the source: where the strongest odour was read.
+        self.peak_odour: float | None = None
+        self.peak_odour_ned_m: tuple[float, float, float] | None = None
         self.fence_center: tuple[float, float] | None = (
             tuple(mission.geofence.center_ned_m) if mission.geofence.center_ned_m else None)
         self.failsafes: list[str] = []
@@ -719,6 +722,8 @@ class MissionRunner:
             if not odour_ok:
                 self.warn_once("odour_stale", "odour readings stale or missing: treated as no detection")
             detected = bool(odour_ok and tel.odour >= thr)
+            if detected and (self.peak_odour is None or tel.odour > self.peak_odour):
+                self.peak_odour, self.peak_odour_ned_m = float(tel.odour), tel.position_ned_m
             wind_ok = tel.wind_valid(fs.wind_stale_s, fs.max_wind_m_s)
             wind = tel.wind_ned_m_s if wind_ok else (0.0, 0.0)
             out = self.navigator.step(t, np.array([detected]), np.array([wind], dtype=float))

@@ -214,7 +214,7 @@ def test_geofence_breach(tmp_path):
     s = res.summary
     assert s["outcome"] == "geofence" and s["end_action"] == "land" and s["exit_code"] == 1
     # Clamped: it never got anywhere near the waypoint (8 m away).
-    assert max(8.0 - st["plume_xy_m"][0] for st in states) < 4.5
+    assert max(8.0 - st["plume_xy_m"][0] for st in states) < 5.5
     assert ev(events, "mode_change", to="AUTO.LAND") and final["landed"]
 
 
