@@ -67,6 +67,9 @@ def register(subparsers) -> None:
     g.add_argument("--speed", type=float, default=None, help="sim time = SPEED x wall time (default 1)")
     g.add_argument("--lockstep", action="store_true",
                    help="advance sim time only as fast as the client echoes vehicle time")
+    p.add_argument("--lockstep-lead-ms", type=int, default=100, metavar="MS",
+                   help="lockstep: how far sim time may run ahead of the newest echoed vehicle time, "
+                        "and the delay at which client messages are applied (default 100)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S sim seconds")
     p.add_argument("--truth", default=None, metavar="FILE", help="write ground truth as JSON lines")
@@ -91,6 +94,10 @@ def run_sitl(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print(f"plume-pilot sitl: error: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return 2
+    if not 10 <= args.lockstep_lead_ms <= 10_000:
+        print(f"plume-pilot sitl: error: --lockstep-lead-ms must be in [10, 10000], got "
+              f"{args.lockstep_lead_ms}", file=sys.stderr)
+        return 2
     key = None
     if args.signing_key is not None:
         try:
@@ -113,7 +120,7 @@ def run_sitl(args: argparse.Namespace) -> int:
                        lockstep_timesync=args.lockstep)
         try:
             runner = Runner(ap, urls, speed=speed, lockstep=args.lockstep, duration_s=args.duration,
-                            signing_key=key)
+                            signing_key=key, lead_ms=args.lockstep_lead_ms)
         except (ValueError, OSError) as e:
             print(f"plume-pilot sitl: error: --mavlink: {e}", file=sys.stderr)
             return 2

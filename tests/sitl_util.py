@@ -148,6 +148,7 @@ class UdpClient:
         self.stream: tuple[float, float, float] | None = None
         self._next_sp_ms = 0
         self.sent_setpoints: list[int] = []  # vehicle ms of each setpoint sent
+        self.on_setpoint = None
         self.proc: subprocess.Popen | None = None
         self.stderr_path: Path | None = None
 
@@ -178,6 +179,13 @@ class UdpClient:
             self.sock.sendto(self.packer.pack(msg), self.peer)
 
     def pump(self, timeout_s: float = 0.05) -> None:
+        """Receive what is waiting; stream setpoints at 20 Hz of vehicle time.
+
+        Messages are processed one at a time and a setpoint goes out as soon as vehicle time
+        crosses the next 50 ms boundary, echoing that time: what the client sends, and when
+        in vehicle time, depends only on what it has received (lockstep determinism).
+        ``on_setpoint(t_ms)`` is called right after each setpoint is sent.
+        """
         r, _, _ = select.select([self.sock], [], [], timeout_s)
         while r:
             data, self.peer = self.sock.recvfrom(65535)
@@ -187,11 +195,13 @@ class UdpClient:
                     self.vehicle_ms = max(self.vehicle_ms, tb)
                 self.last[m.get_type()] = m
                 self.log.append((self.vehicle_ms, m))
+                if self.stream is not None and self.vehicle_ms >= self._next_sp_ms:
+                    self._next_sp_ms = self.vehicle_ms - self.vehicle_ms % 50 + 50
+                    self.send(self.setpoint(*self.stream))
+                    self.sent_setpoints.append(self.vehicle_ms)
+                    if self.on_setpoint is not None:
+                        self.on_setpoint(self.vehicle_ms)
             r, _, _ = select.select([self.sock], [], [], 0)
-        if self.stream is not None and self.peer is not None and self.vehicle_ms >= self._next_sp_ms:
-            self._next_sp_ms = self.vehicle_ms - self.vehicle_ms % 50 + 50
-            self.send(self.setpoint(*self.stream))
-            self.sent_setpoints.append(self.vehicle_ms)
 
     def setpoint(self, vn: float, ve: float, vd: float):
         return self.packer.mav.set_position_target_local_ned_encode(

@@ -148,6 +148,9 @@ class Autopilot:
         # PX4 without RC boots in Hold; ArduPilot Copter in STABILIZE.
         self.mode = "AUTO.LOITER" if self.px4 else "STABILIZE"
         self.hold_ned = list(self.pos)
+        # Entering a hold: brake to a stop first, then hold where it stopped (PX4 Hold,
+        # ArduPilot BRAKE/LOITER, GUIDED after a timeout) rather than fly back.
+        self.braking = False
         self.land_ne = (sn, se)
         self.rtl_phase = "climb"
         self.takeoff_target_d: float | None = None
@@ -350,6 +353,7 @@ class Autopilot:
         self.mode = mode
         beh = M.behaviour(self.flavour, mode)
         self.hold_ned = list(self.pos)
+        self.braking = self.in_air
         if beh == "land":
             self.land_ne = (self.pos[0], self.pos[1])
         elif beh == "rtl":
@@ -521,16 +525,15 @@ class Autopilot:
                 self._statustext(mavlink.MAV_SEVERITY_WARNING, "Takeoff denied: disarmed")
                 return DENIED
             # PX4 takes param7 as AMSL altitude; NaN means MIS_TAKEOFF_ALT.
-            rel = self.params["MIS_TAKEOFF_ALT"] if not math.isfinite(alt) else \
-                alt - self.scenario.home.alt_m
+            rel = self.params["MIS_TAKEOFF_ALT"] if math.isnan(alt) else alt - self.scenario.home.alt_m
         else:
             if self.mode != "GUIDED":
                 self._statustext(mavlink.MAV_SEVERITY_WARNING, "Takeoff needs GUIDED")
                 return FAILED
             if not self.armed:
                 return FAILED
-            rel = alt if math.isfinite(alt) and alt > 0 else self.params["PILOT_TKOFF_ALT"] / 100.0
-        if not (0.3 <= rel <= 120.0):
+            rel = self.params["PILOT_TKOFF_ALT"] / 100.0 if (math.isnan(alt) or alt == 0) else alt
+        if not (0.3 <= rel <= 120.0):  # also refuses +-inf
             return DENIED
         self._start_takeoff(rel)
         return ACCEPTED
@@ -618,6 +621,18 @@ class Autopilot:
         self.count("rx_setpoint")
         self._echo(msg.time_boot_ms)
 
+    def echo_ms(self, msg) -> int | None:
+        """Vehicle time (ms) a client message echoes, if any (for lockstep), never beyond now."""
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            t = int(msg.time_boot_ms)
+        elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 != 0 and 0 < msg.ts1 <= self.t_us * 1000:
+            t = int(msg.ts1 // 1_000_000)
+        else:
+            return None
+        t = min(t, self.time_boot_ms)
+        return t if t > 0 else None
+
     def _echo(self, t_ms: int) -> None:
         """Client echoed vehicle time ``t_ms`` (lockstep clock); never beyond our own time."""
         t_ms = min(int(t_ms), self.time_boot_ms)
@@ -703,6 +718,7 @@ class Autopilot:
             if self.t_us - self.setpoint.t_us > self.params["GUID_TIMEOUT"] * 1e6:
                 self.guided_timed_out = True
                 self.hold_ned = list(self.pos)
+                self.braking = True
                 self._event("guided_timeout", last_setpoint_t_s=self.setpoint.t_us * 1e-6,
                             timeout_s=self.params["GUID_TIMEOUT"])
                 self._statustext(mavlink.MAV_SEVERITY_WARNING, "Guided velocity timeout: stopping")
@@ -731,14 +747,14 @@ class Autopilot:
             vd = (td - p[2]) / tau
             vd = max(-self.params.takeoff_speed_m_s, min(vd, self.params.max_descent_m_s))
             if abs(td - p[2]) < 0.1:
-                self.hold_ned = [tn, te, td]
                 self._event("takeoff_complete", alt_m=-td)
                 if self.px4:
                     self._set_mode("AUTO.LOITER", "takeoff_complete")
-                    self.hold_ned = [tn, te, td]
                 else:
                     self.guided_takeoff = False
                     self.setpoint = Setpoint((tn, te, td), (None, None, None), None, None, self.t_us)
+                self.hold_ned = [tn, te, td]
+                self.braking = False
             return ((tn - p[0]) / tau, (te - p[1]) / tau, vd)
         if beh == "land":
             ln, le = self.land_ne
@@ -770,6 +786,12 @@ class Autopilot:
                 elif vi is not None:
                     v[i] = vi
             return v[0], v[1], v[2]
+        if self.braking:
+            v = self.vel
+            if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0.05 ** 2:
+                return 0.0, 0.0, 0.0
+            self.braking = False
+            self.hold_ned = list(p)
         h = self.hold_ned
         return ((h[0] - p[0]) / tau, (h[1] - p[1]) / tau, (h[2] - p[2]) / tau)
 

@@ -62,10 +62,14 @@ class Codec:
         if signing_key is not None:
             self.parser.signing.secret_key = signing_key
             self.parser.signing.timestamp = signing_timestamp_now()
-        self.counters = {"frames": 0, "bad_frames": 0, "rejected_signature": 0}
+        self.counters = {"frames": 0, "bad_frames": 0, "rejected_signature": 0, "unknown_msgid": 0}
 
-    def feed(self, data: bytes) -> list:
-        """All complete, valid messages in ``data`` (plus earlier partial bytes)."""
+    def feed(self, data: bytes, datagram: bool = True) -> list:
+        """All complete, valid messages in ``data``.
+
+        ``datagram``: ``data`` is one UDP datagram, which carries whole frames; a partial
+        frame left at its end is garbage and dropped, so it cannot swallow the next one.
+        """
         out = []
         try:
             msgs = self.parser.parse_buffer(data) or []
@@ -75,12 +79,21 @@ class Codec:
             self.parser.expected_length = mavlink.HEADER_LEN_V1 + 2
             self.counters["bad_frames"] += 1
             return out
+        if datagram and self.parser.buf_len() > 0:
+            self.parser.buf = bytearray()
+            self.parser.buf_index = 0
+            self.parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+            self.counters["bad_frames"] += 1
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")):
                     self.counters["rejected_signature"] += 1
                 else:
                     self.counters["bad_frames"] += 1
+                continue
+            if isinstance(m, mavlink.MAVLink_unknown):
+                # An id not in the dialect: its CRC cannot be checked (no crc_extra).
+                self.counters["unknown_msgid"] += 1
                 continue
             self.counters["frames"] += 1
             out.append(m)

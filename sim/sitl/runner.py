@@ -4,18 +4,24 @@ Clock modes (all timing rules stay in sim time; only *how fast* sim time passes 
 
 * ``speed K``: sim time = K x wall time. If the machine cannot keep up, the sim runs as
   fast as it can and the lag is dropped every 0.5 s wall (``overruns`` counted) rather
-  than bursting to catch up.
-* ``lockstep``: until the client first echoes vehicle time, the sim runs at 1x. The client
-  echoes with ``SET_POSITION_TARGET_LOCAL_NED.time_boot_ms`` (the newest vehicle time it
-  has seen) or by answering the TIMESYNC requests the vehicle then sends at 10 Hz. From the
-  first echo on, sim time never runs more than ``LOCKSTEP_LEAD_MS`` (250 ms) ahead of the
-  newest echoed time, and advances as fast as the client's echoes allow. If no newer echo
-  arrives for ``LOCKSTEP_IDLE_S`` (1 s wall) - a client that stopped streaming, or a
-  link-drop fault - the sim advances at 1x until echoes resume (logged as
-  ``lockstep_idle`` counts), so a silent client cannot freeze it.
+  than bursting to catch up. Input is polled between every step, so a message is stamped
+  with the sim time of the step it arrives in.
+* ``lockstep``: the client echoes the vehicle time it has seen, with
+  ``SET_POSITION_TARGET_LOCAL_NED.time_boot_ms`` (the newest vehicle time it has received)
+  or by answering the TIMESYNC requests the vehicle then sends at 10 Hz (``ts1`` = vehicle
+  time). Until the first echo the sim runs at 1x. From then on:
 
-Input is polled between every step, so a message is stamped with the sim time of the step
-it arrives in, whatever the speed.
+  - sim time never runs more than ``lead_ms`` (default 100 ms) ahead of the newest echo;
+    it advances as fast as the echoes allow;
+  - every incoming message is applied at sim time ``newest echo + lead_ms`` (the newest
+    echo including the message's own), not when it happens to arrive. A client whose
+    output depends only on what it has received, and that echoes the newest vehicle time
+    with its setpoints, therefore sees exactly the same flight every run (tested);
+    commands ride on the newest echo, so send them after a setpoint in the same pass;
+  - if no newer echo arrives for ``LOCKSTEP_IDLE_S`` (1 s wall) - a client that stopped
+    streaming, or a link-drop fault - the sim advances at 1x until echoes resume
+    (``lockstep_idle`` counts the steps), so a silent client cannot freeze it. Those
+    stretches are not deterministic.
 """
 
 from __future__ import annotations
@@ -24,13 +30,14 @@ import json
 import math
 import select
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import IO
 
 from sim.sitl.autopilot import COMPID, SYSID, Autopilot
 from sim.sitl.link import Packer, UdpEndpoint
 
-LOCKSTEP_LEAD_MS = 250
+LOCKSTEP_LEAD_MS = 100
 LOCKSTEP_IDLE_S = 1.0
 _MAX_LAG_WALL_S = 0.5
 
@@ -57,12 +64,17 @@ def _json_default(o: object) -> object:
 class Runner:
     def __init__(self, autopilot: Autopilot, urls: list[str], speed: float = 1.0, lockstep: bool = False,
                  duration_s: float | None = None, signing_key: bytes | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, lead_ms: int = LOCKSTEP_LEAD_MS) -> None:
         if not (speed > 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a finite number > 0, got {speed}")
         self.ap = autopilot
         self.speed = float(speed)
         self.lockstep = lockstep
+        if not 10 <= lead_ms <= 10_000:
+            raise ValueError(f"lockstep lead must be in [10, 10000] ms, got {lead_ms}")
+        self.lead_us = int(lead_ms) * 1000
+        self.newest_echo_ms: int | None = None
+        self.pending: deque = deque()  # lockstep: (apply_at_us, msg)
         self.duration_s = duration_s
         self.clock = clock
         self.endpoints: list[UdpEndpoint] = []
@@ -90,7 +102,21 @@ class Runner:
             for m in ep.receive():
                 if m.get_srcSystem() == SYSID and m.get_srcComponent() == COMPID:
                     continue  # our own traffic reflected back
-                ap.handle(m)
+                if not self.lockstep:
+                    ap.handle(m)
+                    continue
+                e = ap.echo_ms(m)
+                if e is not None and (self.newest_echo_ms is None or e > self.newest_echo_ms):
+                    self.newest_echo_ms = e
+                if self.newest_echo_ms is None:
+                    ap.handle(m)
+                else:
+                    self.pending.append((self.newest_echo_ms * 1000 + self.lead_us, m))
+
+    def _apply_due(self) -> None:
+        ap, q = self.ap, self.pending
+        while q and q[0][0] <= ap.t_us:
+            ap.handle(q.popleft()[1])
 
     def _flush(self) -> None:
         out = self.ap.take_outbox()
@@ -125,8 +151,9 @@ class Runner:
             while not self._done():
                 now = self.clock()
                 self._poll()
-                if self.lockstep and ap.last_echo_ms is not None:
-                    bound_us = ap.last_echo_ms * 1000 + LOCKSTEP_LEAD_MS * 1000
+                if self.lockstep and self.newest_echo_ms is not None:
+                    self._apply_due()
+                    bound_us = self.newest_echo_ms * 1000 + self.lead_us
                     if ap.t_us + step_us <= bound_us:
                         blocked_since = None
                     else:
