@@ -172,7 +172,10 @@ def _print_section(title: str, values: dict[str, Any], stream: Any) -> None:
     stream.flush()
 
 
-def run_hooks(args: argparse.Namespace, stream: Any) -> None:
+def run_hooks(args: argparse.Namespace, stream: Any) -> bool:
+    """Run the other subsystems' sections; returns False if one of them failed (its error
+    is printed in its section and the others still run)."""
+    ok = True
     for mod_name, fn_name, call in HOOKS:
         try:
             mod = importlib.import_module(mod_name)
@@ -181,8 +184,16 @@ def run_hooks(args: argparse.Namespace, stream: Any) -> None:
                 raise
             continue
         fn = getattr(mod, fn_name, None)
-        if fn is not None:
-            _print_section(f"{mod_name}.{fn_name}", call(fn, args), stream)
+        if fn is None:
+            continue
+        title = f"{mod_name}.{fn_name}"
+        try:
+            values = call(fn, args)
+        except Exception as e:  # noqa: BLE001 - a failing section must not hide the others
+            ok = False
+            values = {"error": f"{type(e).__name__}: {e}"}
+        _print_section(title, values, stream)
+    return ok
 
 
 def register(subparsers: Any) -> None:
@@ -225,6 +236,6 @@ def _cmd(args: argparse.Namespace) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
     _print_section("memory", _peak_mb(), out)
-    if not args.no_hooks:
-        run_hooks(args, out)
+    if not args.no_hooks and not run_hooks(args, out):
+        return 1
     return 0

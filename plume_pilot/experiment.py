@@ -673,10 +673,6 @@ def _assemble(out: Path, batches: list[Batch], columns: list[str], only: set[int
     _atomic_write(out / "flights.csv", "".join(chunks))
 
 
-def is_complete(out_dir: str | Path) -> bool:
-    return (Path(out_dir) / "summary.json").exists()
-
-
 # -- CLI ---------------------------------------------------------------------------------------
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
