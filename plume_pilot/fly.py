@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -124,7 +125,8 @@ class _Status:
 
 def fly_mission(mission: Mission, vehicle: Vehicle, log_dir: Path | None = None, *,
                 quiet: bool = False, connect_timeout_s: float = 15.0,
-                stop_event: threading.Event | None = None, status_stream=None) -> FlightResult:
+                stop_event: threading.Event | None = None, status_stream=None,
+                on_connected: Callable[[], None] | None = None) -> FlightResult:
     """Connect, fly ``mission`` and write the CSV and summary into ``log_dir``.
 
     ``stop_event`` (optional) is polled: setting it is the in-process Ctrl-C. Raises
@@ -134,6 +136,8 @@ def fly_mission(mission: Mission, vehicle: Vehicle, log_dir: Path | None = None,
     t_wall0 = time.time()
     try:
         vehicle.connect(timeout_s=connect_timeout_s)
+        if on_connected is not None:
+            on_connected()
         runner = MissionRunner(mission, vehicle, on_sample=lambda s: (log.add(s), status.sample(s)),
                                on_event=status.event)
         status.event(vehicle.telemetry().t_s, f"connected: {vehicle.autopilot.value} "
@@ -201,12 +205,20 @@ def run_fly(args: argparse.Namespace) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog")
     stop = threading.Event()
+    flying = threading.Event()
+
+    def on_sigint(*_: object) -> None:
+        # In flight: hold, then exit cleanly (the runner polls the flag in vehicle time).
+        # Still connecting: just abort.
+        if flying.is_set():
+            stop.set()
+        else:
+            raise KeyboardInterrupt
     prev = signal.getsignal(signal.SIGINT)
-    # Ctrl-C: hold, then exit cleanly (the runner polls the flag in vehicle time).
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, on_sigint)
     try:
         res = fly_mission(mission, vehicle, log_dir, quiet=args.quiet, stop_event=stop,
-                          connect_timeout_s=args.timeout)
+                          connect_timeout_s=args.timeout, on_connected=flying.set)
     except VehicleError as e:
         print(f"plume-pilot fly: {e}", file=sys.stderr)
         return 3
@@ -251,10 +263,20 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(n_flights):
             truth = Path(tmp) / f"truth{i}.jsonl"
+            sitl_log = Path(tmp) / f"sitl{i}.log"
             vehicle = MavlinkVehicle("udpin:127.0.0.1:0")
             port = vehicle.open()
-            with SitlProcess(scen, port, speed=speed, autopilot=autopilot, seed=seed + i, truth=truth):
-                res = fly_mission(mis, vehicle, None, quiet=True)
+            try:
+                with SitlProcess(scen, port, speed=speed, autopilot=autopilot, seed=seed + i, truth=truth,
+                                 log=sitl_log) as sitl:
+                    res = fly_mission(mis, vehicle, None, quiet=True)
+            except VehicleError as e:
+                tail = sitl_log.read_text()[-2000:] if sitl_log.exists() else ""
+                flights.append({"outcome": f"link failure: {e}", "sitl_returncode": sitl.returncode,
+                                "sitl_log_tail": tail, "offboard_loss_failsafes": 0,
+                                "command_latency_vehicle_s": [], "command_latency_wall_s": [],
+                                "mean_rate_hz": None})
+                continue
             events = [json.loads(line) for line in truth.read_text().splitlines() if line.strip()]
             lost = sum(1 for e in events if e.get("type") == "event"
                        and e.get("event") == "offboard_loss_failsafe")
@@ -281,4 +303,5 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
         "command_latency_wall_s_median": float(np.median(lat_w)) if lat_w else float("nan"),
         "offboard_loss_failsafes": int(sum(f["offboard_loss_failsafes"] for f in flights)),
         "outcomes": [f["outcome"] for f in flights],
+        "failures": [f for f in flights if f["outcome"].startswith("link failure")],
     }

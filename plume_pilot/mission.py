@@ -634,6 +634,9 @@ class MissionRunner:
                 self.v.arm()
                 break
             except CommandRejected as e:
+                if e.command.startswith("set mode"):  # ArduPilot arms in GUIDED: refused
+                    self.failsafes.append("offboard_refused")
+                    raise MissionEnd("command_rejected", str(e), None) from None
                 if e.result not in ("TEMPORARILY_REJECTED", "TIMEOUT"):
                     self.failsafes.append("arming_denied")
                     raise MissionEnd("arming_denied", str(e), None) from None

@@ -202,6 +202,8 @@ class MavlinkVehicle(Vehicle):
         self.command_latency: list[dict] = []
         self.external_mode_change: tuple[float, str] | None = None
         self._threads: list[threading.Thread] = []
+        self.rx_errors = self.stream_errors = 0
+        self.last_rx_error = self.last_stream_error = ""
 
     # ------------------------------------------------------------------ link
     def open(self) -> int | None:
@@ -287,6 +289,15 @@ class MavlinkVehicle(Vehicle):
                    mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
 
     def _rx_loop(self) -> None:
+        while not self._closed.is_set():
+            try:
+                self._rx_once()
+            except Exception as e:  # never let one odd frame kill the receiver
+                self.rx_errors += 1
+                self.last_rx_error = repr(e)
+                time.sleep(0.001)
+
+    def _rx_once(self) -> None:
         while not self._closed.is_set():
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
@@ -428,6 +439,15 @@ class MavlinkVehicle(Vehicle):
                    VELOCITY_ONLY_MASK, 0, 0, 0, sp[0], sp[1], sp[2], 0, 0, 0, 0, 0)
 
     def _stream_loop(self) -> None:
+        while not self._closed.is_set():
+            try:
+                self._stream_once()
+            except Exception as e:  # keep streaming whatever happens
+                self.stream_errors += 1
+                self.last_stream_error = repr(e)
+                time.sleep(0.001)
+
+    def _stream_once(self) -> None:
         last_hb = -math.inf
         period = 1.0 / self.setpoint_rate_hz
         while not self._closed.is_set():

@@ -1,0 +1,56 @@
+"""``plume-pilot demo``: the one-command flight against the bundled SITL, judged by the
+simulator's truth, with logs and a PNG."""
+
+from __future__ import annotations
+
+import json
+
+import yaml
+
+from plume_pilot import dataconf
+from plume_pilot.cli import build_parser, main
+from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, judge
+from plume_pilot.mission import load_mission
+from sim.sitl.scenario import Scenario
+
+
+def test_demo_defaults_need_no_arguments():
+    args = build_parser().parse_args(["demo"])
+    assert args.mission == str(DEMO_MISSION) and args.scenario == str(DEMO_SCENARIO)
+    load_mission(DEMO_MISSION)
+    dataconf.load(Scenario, DEMO_SCENARIO)
+
+
+def test_demo_flies_and_reports(tmp_path, capsys):
+    # The demo's world with the vehicle starting 8 m downwind, so the test flight is short.
+    scen = yaml.safe_load(DEMO_SCENARIO.read_text())
+    scen["vehicle_start_ned_m"] = [0.2, 8.0, 0.0]
+    sp = tmp_path / "scenario.yaml"
+    sp.write_text(yaml.safe_dump(scen))
+    out = tmp_path / "out"
+    rc = main(["demo", "--out", str(out), "--scenario", str(sp), "--speed", "20", "--seed", "3", "--quiet"])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "result: SUCCESS" in text and str(out) in text
+    for name in ("flight.tlog", "trajectory.csv", "summary.json", "truth.jsonl", "verdict.json",
+                 "flight.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "flight.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    v = json.loads((out / "verdict.json").read_text())
+    assert v["success"] and v["closest_approach_m"] <= v["success_radius_m"]
+    assert v["source_estimate_error_m"] < 5.0
+
+
+def test_judge_counts_only_the_search():
+    summary = {"outcome": "arrived", "times_s": {"end": 10.0}}
+    states = [{"t_s": t, "plume_xy_m": [10.0 - t * 0.5, 0.0]} for t in range(0, 21)]
+    final = {"success": {"0.5": True, "2": True}, "crossing_t_s": 20.0, "crossing_plume_y_m": 0.0,
+             "failsafes": []}
+    v = judge(summary, states, final)
+    # At t = 10 s the vehicle was 5 m from the source; what happened after (e.g. an RTL
+    # through the source) does not count.
+    assert v["closest_approach_m"] == 5.0 and not v["success"] and not v["crossed_source_line"]
+    v = judge({"outcome": "arrived", "times_s": {"end": 20.0}}, states, final)
+    assert v["success"] and v["crossed_source_line"] and v["crossing_success"]["0.5"]
+    v = judge({"outcome": "max_time", "times_s": {"end": 20.0}}, states, final)
+    assert not v["success"]
