@@ -149,7 +149,8 @@ def run_demo(mission_path: Path = DEMO_MISSION, scenario_path: Path = DEMO_SCENA
     from plume_pilot.mission import load_mission
     from plume_pilot.vehicle.mavlink import MavlinkVehicle
 
-    out = out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")
+    # Absolute: the SITL subprocess runs from the package root, not the caller's directory.
+    out = (out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     mission = load_mission(mission_path)
     truth = out / "truth.jsonl"
