@@ -30,13 +30,16 @@ import hashlib
 import io
 import json
 import math
+import multiprocessing
 import os
 import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from queue import Empty
 from typing import Any
 
 import numpy as np
@@ -329,8 +332,12 @@ def advance(
 _COUNTERS = ("search_cycles", "counter_turns", "search_time_s", "detections")
 
 
-def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int) -> dict:
+def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int,
+              on_progress: Callable[[int], None] | None = None) -> dict:
     """Fly every flier of ``batch``; returns its rows and the sample paths for figures.
+
+    ``on_progress(n)`` is told of flights as they end (crossings every 200 steps, the rest
+    at the end of the batch); the counts add up to the batch's fliers.
 
     The whole trajectory is kept (float64, (steps+1, F*N, 2)) so metrics come from the
     shared ``metrics.flight_metrics``: 10 fields x 100 fliers x 6000 steps is ~100 MB.
@@ -355,6 +362,7 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int) -> di
     prev_det = np.zeros(k_all, dtype=bool)
     nav = fw.navigator
     last = n_steps
+    reported = 0
     for k in range(n_steps):
         active = ~done
         det, new_xy = advance(fw, k * dt, xy, done, dt)
@@ -375,6 +383,13 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int) -> di
         if done.all():
             last = k + 1
             break
+        if on_progress is not None and k % 200 == 199:
+            n_done = int(done.sum())
+            if n_done > reported:
+                on_progress(n_done - reported)
+                reported = n_done
+    if on_progress is not None:
+        on_progress(k_all - reported)
     for c in _COUNTERS:
         still = ~done
         final_counters[c][still] = getattr(nav.state, c)[still]
@@ -556,9 +571,26 @@ def _config_hash(cfg: dict) -> str:
     return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()
 
 
+_PROGRESS_QUEUE: Any = None
+
+
+def _init_worker(queue: Any) -> None:
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+
+
 def _worker(args: tuple) -> dict:
     spec, group, batch, seed = args
-    return run_batch(spec, group, batch, seed)
+    return run_batch(spec, group, batch, seed, on_progress=_PROGRESS_QUEUE.put)
+
+
+def _drain(queue: Any, prog: Progress) -> None:
+    while True:
+        try:
+            n = queue.get_nowait()
+        except Empty:
+            return
+        prog.update(n)
 
 
 def run_experiment(
@@ -629,16 +661,22 @@ def run_experiment(
             (parts / f"b{b.index:04d}.done").write_text("")
             fh.write(text)
             fh.flush()
-            prog.update(n_of[b.index])
 
         if workers == 1:
             for b in todo:
-                finish(run_batch(spec, groups[b.group], b, seed))
+                finish(run_batch(spec, groups[b.group], b, seed, on_progress=prog.update))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futs = [pool.submit(_worker, (spec, groups[b.group], b, seed)) for b in todo]
-                for fut in as_completed(futs):
-                    finish(fut.result())
+            queue = multiprocessing.get_context().Queue()
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(queue,))
+            with pool:
+                pending = {pool.submit(_worker, (spec, groups[b.group], b, seed)) for b in todo}
+                while pending:
+                    finished, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                    _drain(queue, prog)
+                    for fut in finished:
+                        finish(fut.result())
+            # The workers have exited, so their last counts are in the queue.
+            _drain(queue, prog)
     complete = all((parts / f"b{b.index:04d}.done").exists() for b in batches)
     if complete:
         _assemble(out, batches, columns)

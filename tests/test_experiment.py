@@ -318,3 +318,51 @@ def test_paper_files_load_and_hold_enough_flights() -> None:
     spec, groups = load_spec(next(f for f in files if f.stem == "internal_counter"))
     assert [g.navigator.strategy.value for g in groups].count("crossing_time") == 1
     assert groups[-1].reference
+
+
+class _Stream:
+    def __init__(self, tty: bool) -> None:
+        self.tty, self.text = tty, ""
+
+    def isatty(self) -> bool:
+        return self.tty
+
+    def write(self, s: str) -> None:
+        self.text += s
+
+    def flush(self) -> None:
+        pass
+
+
+def test_progress_plain_lines_off_terminal_and_bar_on_terminal() -> None:
+    from plume_pilot.experiment import Progress
+
+    plain = _Stream(tty=False)
+    p = Progress(10, stream=plain, min_interval_s=0.0)
+    p.start(4)  # e.g. resumed with 4 flights already done
+    p.update(6)
+    lines = plain.text.splitlines()
+    assert "\r" not in plain.text
+    assert lines[0].startswith("4/10 flights") and lines[-1].startswith("10/10 flights")
+    assert "flights/s" in lines[-1] and "ETA" in lines[-1]
+    bar = _Stream(tty=True)
+    p = Progress(10, stream=bar)
+    p.start(0)
+    p.update(5)
+    p.update(5)
+    assert bar.text.count("\r") == 3 and "[" + "#" * 30 + "]" in bar.text and bar.text.endswith("\n")
+
+
+def test_progress_reported_by_batches_adds_up() -> None:
+    spec = ExperimentSpec(
+        name="p",
+        sweep={"wind.turbulence_intensity": [0.3]},
+        n_fields=2,
+        fliers_per_field=4,
+        time_limit_s=15.0,
+        start=StartRegion(1.0, 2.0, 0.2),
+    )
+    groups = resolve_groups(spec)
+    counts: list[int] = []
+    run_batch(spec, groups[0], make_batches(spec, groups)[0], seed=5, on_progress=counts.append)
+    assert sum(counts) == 8 and all(c > 0 for c in counts)
