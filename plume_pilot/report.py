@@ -209,11 +209,8 @@ def write_table1(out: Path, summary: dict) -> list[tuple[str, dict]]:
             vals = [e[key] for _, e in cols]
             for (c, _), v in zip(cols, vals, strict=True):
                 w.writerow([key, c, v, "", ""])
-            lines.append(
-                f"| {label} | "
-                + " | ".join(f"{_f(v, 3) if isinstance(v, float) else v} | " for v in vals).rstrip(" |")
-                + " |"
-            )
+            cells = [_f(v, 3) if isinstance(v, float) or v is None else str(v) for v in vals]
+            lines.append(f"| {label} | " + " | ".join(f"{c} | " for c in cells) + " |")
     (out / "table1.md").write_text("\n".join(lines) + "\n")
     return cols
 
@@ -536,6 +533,30 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
                     else ("partly holds" if any(verdicts) else "does not hold"),
                 )
             )
+        es = sorted(
+            [
+                e
+                for e in _entries(ti, rmax)
+                if e["success_rate"] is not None and e.get("straight_upwind_baseline")
+            ],
+            key=lambda e: _value(e, TI_KEY),
+        )
+        if es:
+            # SE of (success - baseline) is taken as the success SE alone: the baseline is a
+            # property of the same started fliers.
+            wins = [e for e in es if e["success_rate"] - e["straight_upwind_baseline"] > 2 * _se(e)]
+            out.append(
+                (
+                    "(Implied) The strategy beats flying straight upwind after the first detection.",
+                    f"R = {rmax:g} m, success - baseline: "
+                    + ", ".join(
+                        f"TI {_value(e, TI_KEY):g}: {e['success_rate'] - e['straight_upwind_baseline']:+.2f}"
+                        for e in es
+                    )
+                    + f". Better by > 2 SE at {len(wins)} of {len(es)} levels.",
+                    "holds" if len(wins) == len(es) else ("partly holds" if wins else "does not hold"),
+                )
+            )
     me = next((s for s in summaries.values() if _sweep_key(s) == MEANDER_KEY), None)
     gu = next((s for s in summaries.values() if _sweep_key(s) == GUST_KEY), None)
     me_drop = None
@@ -549,13 +570,28 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
             lo, hi = es[0], es[-1]
             me_drop = lo["success_rate"] - hi["success_rate"]
             se = math.hypot(_se(lo), _se(hi))
+            # An intermediate amplitude clearly above no meandering makes the effect non-monotonic.
+            bumps = [
+                e
+                for e in es[1:-1]
+                if e["success_rate"] - lo["success_rate"] > 2 * math.hypot(_se(lo), _se(e))
+            ]
+            verdict = "does not hold" if me_drop <= 2 * se else ("partly holds" if bumps else "holds")
             out.append(
                 (
                     "Meandering lowers success.",
                     f"R = {rmax:g} m: "
                     + ", ".join(f"A_m {_value(e, MEANDER_KEY):g}: {e['success_rate']:.2f}" for e in es)
-                    + f". Drop {me_drop:+.2f} (2SE {2 * se:.2f}). Criterion: drop > 2 SE.",
-                    "holds" if me_drop > 2 * se else "does not hold",
+                    + f". Drop at the largest amplitude {me_drop:+.2f} (2SE {2 * se:.2f})"
+                    + (
+                        "; but higher than without meandering at A_m "
+                        + ", ".join(f"{_value(e, MEANDER_KEY):g}" for e in bumps)
+                        if bumps
+                        else ""
+                    )
+                    + ". Criterion: drop > 2 SE (holds), and no intermediate amplitude above "
+                    "no meandering by > 2 SE (else partly holds).",
+                    verdict,
                 )
             )
     if gu is not None:

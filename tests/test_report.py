@@ -167,3 +167,18 @@ def test_read_flights_types(tmp_path) -> None:
     assert c["group"].dtype == np.int64 and c["started"].dtype == bool
     assert np.isnan(c["crossing_y_m"][0]) and c["experiment"][1] == "a"
     assert int(c["field_seed"][0]) == 2**64 - 1
+
+
+def test_non_monotonic_meandering_only_partly_holds() -> None:
+    me = _summary(report.MEANDER_KEY, [(0.0, 0.5, 0.03), (0.1, 0.7, 0.03), (0.2, 0.3, 0.03)])
+    assert _verdict({"m": me}, "Meandering lowers") == "partly holds"
+
+
+def test_strategy_vs_straight_upwind_baseline() -> None:
+    s = _summary(report.TI_KEY, [(0.05, 0.8, 0.03), (0.3, 0.7, 0.03)])
+    for e, b in zip(s["groups"], (0.5, 0.69), strict=True):
+        e["straight_upwind_baseline"] = b
+    assert _verdict({"t": s}, "(Implied) The strategy beats") == "partly holds"
+    for e in s["groups"]:
+        e["straight_upwind_baseline"] = 0.4
+    assert _verdict({"t": s}, "(Implied) The strategy beats") == "holds"
