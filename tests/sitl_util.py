@@ -138,6 +138,8 @@ class UdpClient:
 
     def __init__(self, signing_key: bytes | None = None, sysid: int = 255, compid: int = 190) -> None:
         self.sock = free_udp_port()
+        # Room for a few seconds of telemetry at high speed while the test is busy elsewhere.
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.port = self.sock.getsockname()[1]
         self.codec = Codec(signing_key)
         self.packer = Packer(sysid, compid, signing_key)

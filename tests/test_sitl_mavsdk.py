@@ -1,0 +1,119 @@
+"""Interoperability: MAVSDK (the mavsdk 4.x ctypes binding around libmavsdk, a real
+third-party MAVLink client) flies the PX4-flavoured SITL over loopback exactly as it would
+fly PX4: connect, health OK, arm, take off, offboard velocity control, position and wind
+telemetry, land. Waits are on MAVSDK subscriptions (threading.Event) with timeouts; the
+ground truth judges where the vehicle really went."""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+
+import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import Offboard, OffboardError, VelocityNedYaw
+from mavsdk.plugins.telemetry import FlightMode, Telemetry
+from sitl_util import REPO, free_udp_port, read_truth, sitl_cmd
+
+
+class Latest:
+    """Latest value of a MAVSDK subscription plus an Event for 'a value satisfying pred'."""
+
+    def __init__(self) -> None:
+        self.value = None
+        self.lock = threading.Condition()
+
+    def __call__(self, value, _user_data=None) -> None:
+        with self.lock:
+            self.value = value
+            self.lock.notify_all()
+
+    def wait(self, pred, timeout_s: float, what: str):
+        with self.lock:
+            ok = self.lock.wait_for(lambda: self.value is not None and pred(self.value), timeout_s)
+        assert ok, f"timed out waiting for {what}; last value {self.value}"
+        return self.value
+
+
+def test_mavsdk_connects_arms_takes_off_flies_offboard_reads_wind_and_lands(tmp_path):
+    sock = free_udp_port()
+    port = sock.getsockname()[1]
+    sock.close()  # MAVSDK binds it (udpin); the SITL sends to it
+    truth = tmp_path / "truth.jsonl"
+    err = open(tmp_path / "sitl.err", "w")
+    proc = subprocess.Popen(sitl_cmd("--speed", "3", "--seed", "2", "--truth", str(truth),
+                                     "--mavlink", f"udpout:127.0.0.1:{port}"),
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert m.add_any_connection(f"udpin://127.0.0.1:{port}") is not None
+        system = m.first_autopilot(20.0)
+        assert system is not None, "MAVSDK did not discover the SITL autopilot"
+        tel, act, off = Telemetry(system), Action(system), Offboard(system)
+        health, pv, in_air, armed, mode, wind = Latest(), Latest(), Latest(), Latest(), Latest(), Latest()
+        tel.subscribe_health_all_ok(health)
+        tel.subscribe_position_velocity_ned(pv)
+        tel.subscribe_in_air(in_air)
+        tel.subscribe_armed(armed)
+        tel.subscribe_flight_mode(mode)
+        tel.subscribe_wind(wind)
+
+        health.wait(bool, 20, "health all OK")
+        h = tel.health()
+        assert h.is_armable and h.is_global_position_ok and h.is_local_position_ok and h.is_home_position_ok
+
+        act.set_takeoff_altitude(2.0)
+        act.arm()
+        armed.wait(bool, 10, "armed")
+        act.takeoff()
+        p = pv.wait(lambda v: -v.position.down_m > 1.9, 30, "take-off to 2 m")
+        mode.wait(lambda v: v == FlightMode.HOLD, 20, "Hold after take-off")
+        assert in_air.value is True
+
+        # Offboard: PX4 refuses it until setpoints stream; MAVSDK streams them once set.
+        off.set_velocity_ned(VelocityNedYaw(0.0, -1.0, 0.0, 270.0))  # 1 m/s west, upwind
+        started = threading.Event()
+        deadline = threading.Event()
+        timer = threading.Timer(15.0, deadline.set)
+        timer.start()
+        try:
+            while not started.is_set() and not deadline.is_set():
+                try:
+                    off.start()
+                    started.set()
+                except OffboardError:
+                    pv.wait(lambda v: True, 5, "telemetry while the stream builds up")
+        finally:
+            timer.cancel()
+        assert started.is_set(), "offboard never started"
+        mode.wait(lambda v: v == FlightMode.OFFBOARD, 10, "OFFBOARD")
+        e0 = pv.value.position.east_m
+        p = pv.wait(lambda v: v.position.east_m < e0 - 3.0, 30, "3 m flown west")
+        assert p.velocity.east_m_s == pytest.approx(-1.0, abs=0.05)
+        assert abs(p.velocity.north_m_s) < 0.05 and -p.position.down_m == pytest.approx(2.0, abs=0.1)
+
+        w = wind.wait(lambda v: v.wind_y_ned_m_s == v.wind_y_ned_m_s, 10, "wind")  # not NaN
+        assert w.wind_y_ned_m_s == pytest.approx(1.0, abs=0.4)  # from the west: blowing east
+        assert abs(w.wind_x_ned_m_s) < 0.4
+        pos = tel.position()
+        assert pos.relative_altitude_m == pytest.approx(2.0, abs=0.1)
+        assert pos.latitude_deg == pytest.approx(47.397742, abs=1e-3)
+
+        act.land()
+        in_air.wait(lambda v: v is False, 30, "landed")
+        armed.wait(lambda v: v is False, 15, "auto-disarmed")
+    finally:
+        m.destroy()
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        finally:
+            err.close()
+    assert proc.returncode == 0
+    recs = read_truth(truth)
+    final = recs[-1]
+    assert final["type"] == "final" and final["landed"] and not final["armed"]
+    offb = [r for r in recs if r["type"] == "state" and r["mode"] == "OFFBOARD"]
+    assert offb[-1]["ned_m"][1] < offb[0]["ned_m"][1] - 3.0  # truth agrees: it flew west
+    assert final["failsafes"] == []
