@@ -151,27 +151,29 @@ def test_offboard_loss_fires_at_com_of_loss_t_in_sim_time_over_udp(client, tmp_p
     assert recs[-1]["failsafes"] == ["offboard_loss_failsafe"]
 
 
-def test_guided_timeout_fires_at_guid_timeout_in_sim_time_at_high_speed(client, tmp_path):
+@pytest.mark.parametrize("speed", ["1", "50"])
+def test_guided_timeout_fires_at_guid_timeout_in_sim_time_over_udp(client, tmp_path, speed):
     truth = tmp_path / "truth.jsonl"
     c = client()
-    c.start("--speed", "50", "--autopilot", "ardupilot", "--truth", str(truth), tmp_path=tmp_path)
+    c.start("--speed", speed, "--autopilot", "ardupilot", "--truth", str(truth), tmp_path=tmp_path)
     c.connect()
-    _param_set(c, "GUID_TIMEOUT", 2.0)
+    _param_set(c, "GUID_TIMEOUT", 1.0)
     c.wait(lambda: _ready(c), 20, "pre-arm")
     assert c.command(SET_MODE, 1, 4) == ACC
     assert c.command(ARM, 1) == ACC
-    assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == ACC
-    c.wait(lambda: -c.position().z > 1.9, 30, "takeoff")
-    c.stream = (1.0, 0.0, 0.0)
-    c.wait_vehicle_s(c.vehicle_ms / 1000 + 2.0)
+    c.stream = (1.0, 0.0, -0.5)  # climb out and fly north
+    c.wait(lambda: -c.position().z > 1.0, 20, "climbing on velocity targets")
     c.stream = None
     t_stop = c.vehicle_ms / 1000
-    c.wait(lambda: c.position().time_boot_ms > (t_stop + 4.0) * 1000, 20, "4 s after the stream stopped")
-    assert math.hypot(c.position().vx, c.position().vy) < 0.01 and c.heartbeat_mode() == 4
+    c.wait(lambda: c.position().time_boot_ms > (t_stop + 3.0) * 1000, 20, "3 s after the stream stopped")
+    p = c.position()
+    assert math.sqrt(p.vx ** 2 + p.vy ** 2 + p.vz ** 2) < 0.01 and c.heartbeat_mode() == 4  # stopped, GUIDED
+    assert -p.z > 1.0  # holding in the air
     c.proc.terminate()
     assert c.proc.wait(timeout=20) == 0
     (ev,) = [r for r in read_truth(truth) if r.get("event") == "guided_timeout"]
-    assert 2.0 < ev["t_s"] - ev["last_setpoint_t_s"] <= 2.0 + STEP_S + 1e-6
+    assert 1.0 < ev["t_s"] - ev["last_setpoint_t_s"] <= 1.0 + STEP_S + 1e-6
+    assert 0 <= ev["last_setpoint_t_s"] - c.sent_setpoints[-1] / 1000 < 0.2
 
 
 def _lockstep_flight(client, tmp_path, tag: str) -> list[dict]:
