@@ -665,6 +665,11 @@ class MissionRunner:
             self._check_rules(tel)
             if not tel.armed:
                 raise MissionEnd("takeoff_failed", "vehicle disarmed during take-off", None)
+            # A pilot switching to a manual mode mid-climb has taken over (allow the 1 Hz
+            # heartbeat a moment to show the take-off mode first).
+            if tel.mode in (Mode.MANUAL, Mode.LAND, Mode.RTL) and tel.t_s - t0 > 1.5:
+                self.failsafes.append("mode_changed")
+                raise MissionEnd("mode_changed", f"mode changed to {tel.mode_name} during take-off", None)
             alt = tel.altitude_m or 0.0
             if alt >= m.takeoff_altitude_m - max(0.2, 0.1 * m.takeoff_altitude_m):
                 break
@@ -780,6 +785,8 @@ class MissionRunner:
         {Action.HOLD: self.v.hold, Action.LAND: self.v.land, Action.RTL: self.v.return_to_launch}[action]()
         self.event(f"end action: {action.value}")
         if action is Action.HOLD:
+            self.tel = self.v.telemetry()
+            self.record(self.tel, False)
             return action.value
         tel = self.v.telemetry()
         t0 = tel.t_s

@@ -96,6 +96,9 @@ def test_reaches_source(tmp_path, autopilot):
     assert not final["failsafes"]
     assert final["landed"]
     assert s["setpoint_stream"]["min_rate_1s_hz"] >= 10
+    # The autopilot's side: it received what was sent, >= 10 per second of vehicle time.
+    sent, span = s["setpoint_stream"]["setpoints_sent"], s["setpoint_stream"]["stream_vehicle_s"]
+    assert final["counters"]["rx_setpoint"] >= 0.98 * sent and sent >= 10 * span
     # The logs agree with each other and with the tlog.
     rows = csv_rows(tmp_path)
     assert len(rows) == s["samples"]
@@ -269,4 +272,10 @@ def test_ctrl_c_cli(tmp_path):
     assert ev(events, "mode_change", to="AUTO.LOITER", cause="command")
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["outcome"] == "interrupted"
-    assert (tmp_path / "log" / "flight.tlog").stat().st_size > 1000
+    log = mavutil.mavlink_connection(str(tmp_path / "log" / "flight.tlog"))
+    types = set()
+    while (m := log.recv_match()) is not None:
+        types.add(m.get_type())
+    assert {"HEARTBEAT", "LOCAL_POSITION_NED", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_ACK"} <= types
+    rows = csv_rows(tmp_path / "log")
+    assert rows and rows[-1]["mode"] == "AUTO.LOITER"

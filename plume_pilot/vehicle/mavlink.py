@@ -427,7 +427,9 @@ class MavlinkVehicle(Vehicle):
                 return
             t_seen = self.clock.t_s or 0.0
             by_wall = (mono - self._last_sp_mono) * self.clock.ratio >= period
-            by_vt = from_rx and t_seen - self._last_sp_stamp >= period
+            since_wall = (mono - self._last_sp_mono) * self.clock.ratio
+            # (the half-period floor stops the two triggers doubling the rate)
+            by_vt = from_rx and t_seen - self._last_sp_stamp >= period and since_wall >= 0.5 * period
             if not (by_wall or by_vt):
                 return
             self._last_sp_mono, self._last_sp_stamp = mono, t_seen
