@@ -332,8 +332,13 @@ def advance(
 _COUNTERS = ("search_cycles", "counter_turns", "search_time_s", "detections")
 
 
-def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int,
-              on_progress: Callable[[int], None] | None = None) -> dict:
+def run_batch(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    on_progress: Callable[[int], None] | None = None,
+) -> dict:
     """Fly every flier of ``batch``; returns its rows and the sample paths for figures.
 
     ``on_progress(n)`` is told of flights as they end (crossings every 200 steps, the rest
@@ -342,6 +347,7 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int,
     The whole trajectory is kept (float64, (steps+1, F*N, 2)) so metrics come from the
     shared ``metrics.flight_metrics``: 10 fields x 100 fliers x 6000 steps is ~100 MB.
     """
+    t_begin = time.perf_counter()
     n = spec.fliers_per_field
     fw = build_fields(
         group.world, group.navigator, seed, group.index, batch.fields, n, spec.start, spec.time_limit_s
@@ -446,7 +452,7 @@ def run_batch(spec: ExperimentSpec, group: Group, batch: Batch, seed: int,
                     "success": rows[i][success_column(max(spec.radii_m))],
                 }
             )
-    return {"batch": batch.index, "rows": rows, "paths": paths}
+    return {"batch": batch.index, "rows": rows, "paths": paths, "compute_s": time.perf_counter() - t_begin}
 
 
 def success_column(radius_m: float) -> str:
@@ -658,7 +664,8 @@ def run_experiment(
             text = _row_csv(rows, columns, header=False)
             _atomic_write(parts / f"b{b.index:04d}.csv", text)
             _atomic_write(parts / f"b{b.index:04d}.paths.json", json.dumps(res["paths"]))
-            (parts / f"b{b.index:04d}.done").write_text("")
+            # The marker, written last: the batch is complete. It records the batch's compute time.
+            (parts / f"b{b.index:04d}.done").write_text(json.dumps({"compute_s": res["compute_s"]}))
             fh.write(text)
             fh.flush()
 
@@ -686,8 +693,18 @@ def run_experiment(
             snap_group = _snapshot_group(groups)
             snap = velocity_snapshot(groups[snap_group].world, seed, snap_group)
             snap["group"] = snap_group
-            report.write_experiment_outputs(out, spec, groups, cfg, snap, wall_time_s=time.monotonic() - t0)
+            compute_s = sum(_batch_compute_s(parts / f"b{b.index:04d}.done") for b in batches)
+            report.write_experiment_outputs(
+                out, spec, groups, cfg, snap, wall_time_s=time.monotonic() - t0, compute_s=compute_s
+            )
     return out
+
+
+def _batch_compute_s(marker: Path) -> float:
+    try:
+        return float(json.loads(marker.read_text())["compute_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return float("nan")
 
 
 def _snapshot_group(groups: list[Group]) -> int:

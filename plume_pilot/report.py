@@ -661,7 +661,8 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
         )
         lines.append(
             f"- `{name}`: seed {s['seed']}, {len(s['config']['groups'])} groups, {tot} fliers, "
-            f"wall time {s.get('wall_time_s', float('nan')):.1f} s"
+            f"wall time of the last invocation {s.get('wall_time_s', float('nan')):.1f} s, "
+            f"batch compute time {s.get('compute_s', float('nan')):.1f} s (all batches, summed over workers)"
         )
     ti = next((s for s in summaries.values() if _sweep_key(s) == TI_KEY), None)
     if ti is not None:
@@ -747,7 +748,13 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
 
 # -- entry points ------------------------------------------------------------------------------
 def write_experiment_outputs(
-    out: Path, spec: Any, groups: list, cfg: dict, snap: dict, wall_time_s: float | None = None
+    out: Path,
+    spec: Any,
+    groups: list,
+    cfg: dict,
+    snap: dict,
+    wall_time_s: float | None = None,
+    compute_s: float | None = None,
 ) -> dict:
     """summary.json, table1.md/csv, figures + CSVs and REPRODUCTION.md for one experiment."""
     out = Path(out)
@@ -759,8 +766,12 @@ def write_experiment_outputs(
         "config": cfg,
         "groups": summarise(flights, cfg["groups"], radii),
     }
+    # wall_time_s: this invocation (a --resume only counts its own part); compute_s: the
+    # summed worker time of every batch, whichever invocation ran it.
     if wall_time_s is not None:
         summary["wall_time_s"] = wall_time_s
+    if compute_s is not None and math.isfinite(compute_s):
+        summary["compute_s"] = compute_s
     (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False, default=str))
     write_table1(out, summary)
     figures = []

@@ -168,8 +168,9 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path: Path, small_ru
     assert (out / "flights.csv").read_bytes() == (small_run / "flights.csv").read_bytes()
     a = json.loads((out / "summary.json").read_text())
     b = json.loads((small_run / "summary.json").read_text())
-    a.pop("wall_time_s")
-    b.pop("wall_time_s")
+    for k in ("wall_time_s", "compute_s"):
+        a.pop(k)
+        b.pop(k)
     assert a == b
 
 
