@@ -278,8 +278,10 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
                                 "mean_rate_hz": None})
                 continue
             events = [json.loads(line) for line in truth.read_text().splitlines() if line.strip()]
+            # PX4 offboard loss, or ArduPilot's GUIDED velocity timeout: the setpoint stream
+            # starved in the autopilot's own clock.
             lost = sum(1 for e in events if e.get("type") == "event"
-                       and e.get("event") == "offboard_loss_failsafe")
+                       and e.get("event") in ("offboard_loss_failsafe", "guided_timeout"))
             lat = res.stream["commands"]
             flights.append({
                 "outcome": res.outcome.outcome,

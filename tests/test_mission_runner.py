@@ -259,3 +259,32 @@ def test_rules_units():
     assert wc.velocity(1.5, (1.0, 0.0))[1] == pytest.approx(-1.0)
     assert wc.velocity(5.5, (1.0, 0.0))[1] == pytest.approx(1.0)
     assert Action("rtl") is Action.RTL and Arrival().window_s > 0
+
+
+def test_example_script_parts_fly_a_mission():
+    """missions/example_script.py scripts a mission from the public parts: run its sweep and
+    the stock search on the fake vehicle."""
+    import importlib.util
+    from pathlib import Path
+
+    from plume_pilot.mission import MissionEnd
+
+    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
+    spec = importlib.util.spec_from_file_location("example_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    # Start 8 m to the side, outside the plume: the sweep must find it first.
+    v = FakeVehicle(ConePlume(), wind_const, start_ned_m=(0.0, 8.0, 0.0))
+    events = []
+    r = MissionRunner(mission(max_mission_time_s=60), v, on_event=lambda t, s: events.append(s))
+    r.preflight()
+    r.take_off()
+    assert r.tel.odour < r.m.strategy.odour_threshold
+    mod.sweep_until_odour(r, WideCastConfig(leg_s=4.0, growth=1.5, speed_m_s=0.8, max_s=60.0))
+    assert any("handing over" in e for e in events)
+    assert r.tel.odour >= r.m.strategy.odour_threshold and r.tel.position_ned_m[1] < 7.0
+    with pytest.raises(MissionEnd) as end:
+        r.search()
+    assert r.navigator.counters()["detections"][0] >= 1
+    r.finish(end.value.action)
+    assert not v.armed
