@@ -961,7 +961,7 @@ class Autopilot:
         health = _SENSORS | _PREARM
         if self.t_s < self.scenario.vehicle.prearm_delay_s:
             health &= ~_ESTIMATOR
-        if not self.ready_to_arm or self.armed:
+        if not self.ready_to_arm:
             health &= ~_PREARM
         present = _SENSORS | _PREARM
         mv = int(self._battery_voltage_v() * 1000)

@@ -34,9 +34,12 @@ from collections import deque
 from collections.abc import Callable
 from typing import IO
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from sim.sitl.autopilot import COMPID, SYSID, Autopilot
 from sim.sitl.link import Packer, UdpEndpoint
 
+TIMESYNC_ID = mavlink.MAVLINK_MSG_ID_TIMESYNC
 LOCKSTEP_LEAD_MS = 100
 LOCKSTEP_IDLE_S = 1.0
 _MAX_LAG_WALL_S = 0.5
@@ -75,6 +78,7 @@ class Runner:
         self.lead_us = int(lead_ms) * 1000
         self.newest_echo_ms: int | None = None
         self.pending: deque = deque()  # lockstep: (apply_at_us, msg)
+        self._timesync_echoes = False
         self.duration_s = duration_s
         self.clock = clock
         self.endpoints: list[UdpEndpoint] = []
@@ -106,6 +110,12 @@ class Runner:
                     ap.handle(m)
                     continue
                 e = ap.echo_ms(m)
+                if e is not None and m.get_msgId() == TIMESYNC_ID:
+                    self._timesync_echoes = True
+                elif self._timesync_echoes:
+                    # A client answering TIMESYNC gives exact echoes; its setpoints' time_boot_ms
+                    # may be its own clock (MAVSDK stamps its own), so stop trusting those.
+                    e = None
                 if e is not None and (self.newest_echo_ms is None or e > self.newest_echo_ms):
                     self.newest_echo_ms = e
                 if self.newest_echo_ms is None:

@@ -193,8 +193,8 @@ class Scenario:
             raise ParameterError("vehicle_start_ned_m", "must be [north, east, down]")
         for i, v in enumerate(self.vehicle_start_ned_m):
             _finite(f"vehicle_start_ned_m[{i}]", v)
-        if self.vehicle_start_ned_m[2] > 0:
-            raise ParameterError("vehicle_start_ned_m", "down must be <= 0 (ground is down = 0)")
+        if self.vehicle_start_ned_m[2] != 0:
+            raise ParameterError("vehicle_start_ned_m", "down must be 0: the vehicle starts on the ground")
         _finite("vehicle_start_yaw_deg", self.vehicle_start_yaw_deg, -360.0, 360.0)
         if not self.radii_m:
             raise ParameterError("radii_m", "need at least one radius")
