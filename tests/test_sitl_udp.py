@@ -271,3 +271,65 @@ def test_bundled_scenarios_load():
         sc = load_scenario(REPO / "missions" / "sitl" / name)
         # The source is at the flying altitude: a low flight can smell it.
         assert sc.world.plume.source_height_m == pytest.approx(sc.vehicle.takeoff_alt_m)
+
+
+def test_second_endpoint_udpin_serves_a_ground_station(client, tmp_path):
+    """--mavlink twice: the pilot's udpout link and a udpin port a ground station talks to."""
+    from sitl_util import free_udp_port
+
+    gcs_port_sock = free_udp_port()
+    gcs_port = gcs_port_sock.getsockname()[1]
+    gcs_port_sock.close()
+    c = client()
+    c.start("--speed", "5", "--mavlink", f"udpin:127.0.0.1:{gcs_port}", tmp_path=tmp_path)
+    c.connect()
+    gcs = client(sysid=250)
+    gcs.peer = ("127.0.0.1", gcs_port)
+    # The ground station speaks first (udpin learns its address), then gets telemetry and ACKs.
+    gcs.send(gcs.packer.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+    gcs.wait(lambda: "HEARTBEAT" in gcs.last, 20, "telemetry on the udpin endpoint")
+    gcs.wait(lambda: _ready(gcs), 20, "pre-arm")
+    assert gcs.command(ARM, 1) == ACC
+    c.wait(lambda: c.armed(), 10, "the pilot's link sees the vehicle armed by the GCS")
+
+
+def test_command_int_takeoff_and_land(client, tmp_path):
+    c = client()
+    c.start("--speed", "10", tmp_path=tmp_path)
+    c.connect()
+    c.wait(lambda: _ready(c), 20, "pre-arm")
+    assert c.command(ARM, 1) == ACC
+    n0 = len(c.log)
+    c.send(c.packer.mav.command_int_encode(1, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0,
+                                           math.nan, 0, 0, math.nan, 0, 0, HOME_ALT_M + 3.0))
+    c.wait(lambda: any(m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_NAV_TAKEOFF
+                       for _, m in c.log[n0:]), 10, "takeoff ACK")
+    c.wait(lambda: -c.position().z > 2.9, 30, "3 m")
+    c.send(c.packer.mav.command_int_encode(1, 1, 0, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    c.wait(lambda: c.last["EXTENDED_SYS_STATE"].landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+           and not c.armed(), 40, "landed and disarmed")
+
+
+def test_lockstep_without_echoes_falls_back_to_real_time(client, tmp_path):
+    truth = tmp_path / "truth.jsonl"
+    c = client()
+    c.start("--lockstep", "--truth", str(truth), tmp_path=tmp_path)
+    c.connect()
+    c.stream = (0.0, 0.0, 0.0)
+    c.wait_vehicle_s(1.0)
+    c.stream = None  # stop echoing: the sim must not freeze
+    t_stop = c.vehicle_ms
+    c.wait(lambda: c.vehicle_ms > t_stop + 1000, 20, "vehicle time advancing without echoes")
+    c.proc.terminate()
+    assert c.proc.wait(timeout=20) == 0
+    assert read_truth(truth)[-1]["link"]["lockstep_idle"] > 0
+
+
+def test_bench_sitl_reports_its_figures():
+    from plume_pilot.sitl_cli import bench_sitl
+
+    r = bench_sitl(speed=20.0, duration_s=3.0)
+    assert r["exit_code"] == 0 and r["sim_s"] == pytest.approx(3.0)
+    assert r["setpoints_received"] > 0 and r["messages_received_by_client"] > 100
+    assert r["real_time_factor"] > 0 and r["wall_s"] > 0
+    assert set(r) >= {"speed_requested", "kept_up", "sitl_cpu_s", "setpoint_rate_sim_hz"}
