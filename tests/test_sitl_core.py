@@ -515,3 +515,17 @@ def test_truth_final_record_crossing_and_success():
     st = [r for r in h.truth if r["type"] == "state"]
     assert st[-1]["plume_xy_m"][0] < 0 and st[-1]["mode"] == "OFFBOARD"
     assert 2.0 <= 1.0 / (st[-1]["t_s"] - st[-2]["t_s"]) <= 5.0  # 2-5 Hz sim time
+
+
+def test_message_interval_only_for_this_flavours_streams():
+    h = Harness()
+    assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_WIND, 100_000) == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+    assert h.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_WIND) == \
+        mavlink.MAV_RESULT_UNSUPPORTED
+    assert h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT,
+                     10_000) == ACC  # the odour sensor at 100 Hz
+    h.run(2.0)
+    assert count_between(h, "NAMED_VALUE_FLOAT", 1.0, 2.0) == 100
+    h.run(1.0)
+    assert h.messages("WIND") == []

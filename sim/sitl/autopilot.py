@@ -542,7 +542,7 @@ class Autopilot:
         if not math.isfinite(mid):
             return DENIED
         name = self._msg_names.get(int(mid))
-        if name is None or name == "TIMESYNC":
+        if name is None or name == "TIMESYNC" or (name in ("WIND", "WIND_COV") and name not in self.streams):
             return UNSUPPORTED
         m = self._builders[name]()
         if m is not None:
@@ -553,8 +553,8 @@ class Autopilot:
         if not (math.isfinite(mid) and math.isfinite(interval_us)):
             return DENIED
         name = self._msg_names.get(int(mid))
-        if name is None or name in ("AUTOPILOT_VERSION",):
-            return UNSUPPORTED
+        if name is None or name not in self.streams:
+            return UNSUPPORTED  # not a stream of this flavour (e.g. WIND on PX4)
         if interval_us == -1:
             period = None
         elif interval_us == 0:
