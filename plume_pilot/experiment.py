@@ -117,13 +117,15 @@ class ExperimentSpec:
 
 @dataclass(frozen=True)
 class Group:
-    """One parameter combination: ``params`` are its dotted overrides (for tables)."""
+    """One parameter combination: ``params`` are its swept values (for figures and tables),
+    ``applied`` every dotted override it runs with (swept + fixed, or the reference's)."""
 
     index: int
     params: dict[str, Any]
     world: WorldConfig
     navigator: NavigatorParams
     reference: bool = False
+    applied: dict[str, Any] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -185,10 +187,12 @@ def resolve_groups(spec: ExperimentSpec, source: str = "") -> list[Group]:
     groups = []
     for c in combos:
         w, n = _build({**spec.fixed, **c}, source, "sweep")
-        groups.append(Group(len(groups), c, w, n))
+        groups.append(Group(len(groups), c, w, n, applied={**spec.fixed, **c}))
     if spec.reference is not None:
         w, n = _build(dict(spec.reference), source, "reference")
-        groups.append(Group(len(groups), dict(spec.reference), w, n, reference=True))
+        groups.append(
+            Group(len(groups), dict(spec.reference), w, n, reference=True, applied=dict(spec.reference))
+        )
     return groups
 
 
@@ -495,7 +499,7 @@ def _row_csv(rows: list[dict], columns: list[str], header: bool) -> str:
 
 
 def flight_columns(spec: ExperimentSpec, groups: list[Group]) -> list[str]:
-    swept = list(dict.fromkeys([k for g in groups for k in g.params]))
+    swept = list(dict.fromkeys([k for g in groups for k in g.applied]))
     return [
         "experiment",
         "group",
@@ -524,7 +528,7 @@ def _decorate(rows: list[dict], spec: ExperimentSpec, group: Group, columns: lis
     for r in rows:
         r["experiment"] = spec.name
         for k in swept:
-            r[k] = _fmt(group.params[k]) if k in group.params else ""
+            r[k] = _fmt(group.applied[k]) if k in group.applied else ""
     return rows
 
 
