@@ -887,13 +887,15 @@ class Autopilot:
                 self._set_mode(M.land_mode(self.flavour), "battery_critical")
 
     def _wind_estimator(self, dt: float) -> None:
-        """Low-pass of the wind at the vehicle; turbulence held for the plume's advection step."""
+        """Low-pass of the wind at the vehicle; turbulence held for the plume's advection step,
+        the mean part for the plume's step."""
         if self.t_us >= self._turb_next_us:
             mn, me = self.world.mean_wind_ned(self.t_s)
             wn, we = self.world.wind_at_vehicle_ned(self.t_s)
             self._turb_ne = (wn - mn, we - me)
             self._turb_next_us = self.t_us + int(self.scenario.world.plume.advection_step_s * 1e6)
-        mn, me = self.world.mean_wind_ned(self.t_s)
+        # The mean wind as the plume sees it (held over a plume step, world.dt_s).
+        mn, me = self.world.mean_ne
         tau = self.scenario.sensors.wind_smoothing_tau_s
         a = 1.0 if tau <= 0 else 1.0 - math.exp(-dt / tau)
         self.wind_lp_ne[0] += a * (mn + self._turb_ne[0] - self.wind_lp_ne[0])

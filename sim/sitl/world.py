@@ -59,6 +59,8 @@ class World:
         self.frame = PlumeFrame(scenario.wind_from_deg, tuple(scenario.source_ned_m[:2]))
         self._sensor_rng = sensor_rng
         self._xy = np.zeros((1, 1, 2))
+        # Mean wind at the plume's current time, refreshed when the plume steps (cheap reads).
+        self.mean_ne = self.mean_wind_ned(0.0)
 
     @property
     def t_s(self) -> float:
@@ -66,8 +68,12 @@ class World:
 
     def advance_to(self, t_s: float) -> None:
         """Step the plume while a whole ``dt_s`` fits before ``t_s`` (lags by < dt_s)."""
+        stepped = False
         while self.plume.t_s + self.dt_s <= t_s + 1e-9:
             self.plume.step(self.dt_s)
+            stepped = True
+        if stepped:
+            self.mean_ne = self.mean_wind_ned(self.plume.t_s)
 
     def concentration_ned(self, north_m: float, east_m: float, height_m: float) -> float:
         """Concentration at a NED point (height above ground), from the plume's current state."""
