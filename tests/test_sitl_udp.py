@@ -333,3 +333,33 @@ def test_bench_sitl_reports_its_figures():
     assert r["setpoints_received"] > 0 and r["messages_received_by_client"] > 100
     assert r["real_time_factor"] > 0 and r["wall_s"] > 0
     assert set(r) >= {"speed_requested", "kept_up", "sitl_cpu_s", "setpoint_rate_sim_hz"}
+
+
+def test_garbage_datagrams_over_udp_do_not_disturb_the_vehicle(client, tmp_path):
+    import random
+
+    truth = tmp_path / "truth.jsonl"
+    c = client()
+    c.start("--speed", "5", "--truth", str(truth), tmp_path=tmp_path)
+    c.connect()
+    rnd = random.Random(3)
+    good = c.packer.pack(c.packer.mav.command_long_encode(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    for i in range(2000):
+        if i % 2:
+            data = bytes(rnd.getrandbits(8) for _ in range(rnd.randint(1, 280)))
+        else:
+            f = bytearray(good)
+            f[rnd.randrange(len(f))] ^= 1 << rnd.randrange(8)
+            data = bytes(f)
+        c.sock.sendto(data, c.peer)
+        if i % 100 == 99:  # let the SITL poll (it reads between steps) before the next burst
+            t = c.vehicle_ms
+            c.wait(lambda: c.vehicle_ms >= t + 50, 10, "vehicle time advancing")  # noqa: B023
+    c.wait(lambda: _ready(c), 20, "pre-arm")
+    assert not c.armed()
+    assert c.command(ARM, 1) == ACC  # still answering
+    c.proc.terminate()
+    assert c.proc.wait(timeout=20) == 0
+    final = read_truth(truth)[-1]
+    assert final["link"]["rx_bad_frames"] >= 1900
+    assert final["counters"].get("handler_errors", 0) == 0

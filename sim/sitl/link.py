@@ -130,6 +130,10 @@ class UdpEndpoint:
         self.kind = kind
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
+        try:  # room for bursts (a client's setpoints + a ground station) between polls
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        except OSError:
+            pass
         self.codec = Codec(signing_key)
         self.peer: tuple[str, int] | None = None
         if kind == "udpout":
