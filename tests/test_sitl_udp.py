@@ -146,8 +146,10 @@ def test_offboard_loss_fires_at_com_of_loss_t_in_sim_time_over_udp(client, tmp_p
     # In sim time: the last setpoint that arrived + COM_OF_LOSS_T, within one step.
     assert 0.5 < ev["t_s"] - ev["last_setpoint_t_s"] <= 0.5 + STEP_S + 1e-6
     # The last setpoint the client sent (stamped with the vehicle time it had seen) arrived
-    # within a few steps of sim time at either speed.
-    assert 0 <= ev["last_setpoint_t_s"] - last_sent_ms / 1000 < 0.2
+    # after it was sent; at 1x within a few steps (at 50x the loopback latency is scaled by 50
+    # and depends on the machine's load, so it is not bounded here).
+    lag_s = ev["last_setpoint_t_s"] - last_sent_ms / 1000
+    assert lag_s >= 0 and (speed != "1" or lag_s < 0.2)
     assert recs[-1]["failsafes"] == ["offboard_loss_failsafe"]
 
 
@@ -173,7 +175,8 @@ def test_guided_timeout_fires_at_guid_timeout_in_sim_time_over_udp(client, tmp_p
     assert c.proc.wait(timeout=20) == 0
     (ev,) = [r for r in read_truth(truth) if r.get("event") == "guided_timeout"]
     assert 1.0 < ev["t_s"] - ev["last_setpoint_t_s"] <= 1.0 + STEP_S + 1e-6
-    assert 0 <= ev["last_setpoint_t_s"] - c.sent_setpoints[-1] / 1000 < 0.2
+    lag_s = ev["last_setpoint_t_s"] - c.sent_setpoints[-1] / 1000
+    assert lag_s >= 0 and (speed != "1" or lag_s < 0.2)
 
 
 def _lockstep_flight(client, tmp_path, tag: str) -> list[dict]:
