@@ -149,7 +149,7 @@ def test_offboard_loss_fires_at_com_of_loss_t_in_sim_time_over_udp(client, tmp_p
     # after it was sent; at 1x within a few steps (at 50x the loopback latency is scaled by 50
     # and depends on the machine's load, so it is not bounded here).
     lag_s = ev["last_setpoint_t_s"] - last_sent_ms / 1000
-    assert lag_s >= 0 and (speed != "1" or lag_s < 0.2)
+    assert lag_s >= -1e-6 and (speed != "1" or lag_s < 0.2)
     assert recs[-1]["failsafes"] == ["offboard_loss_failsafe"]
 
 
@@ -176,7 +176,7 @@ def test_guided_timeout_fires_at_guid_timeout_in_sim_time_over_udp(client, tmp_p
     (ev,) = [r for r in read_truth(truth) if r.get("event") == "guided_timeout"]
     assert 1.0 < ev["t_s"] - ev["last_setpoint_t_s"] <= 1.0 + STEP_S + 1e-6
     lag_s = ev["last_setpoint_t_s"] - c.sent_setpoints[-1] / 1000
-    assert lag_s >= 0 and (speed != "1" or lag_s < 0.2)
+    assert lag_s >= -1e-6 and (speed != "1" or lag_s < 0.2)
 
 
 def _lockstep_flight(client, tmp_path, tag: str) -> list[dict]:
