@@ -424,6 +424,7 @@ class Sample:
     ve_m_s: float
     vd_m_s: float
     odour: float
+    odour_peak: float       # strongest reading since the previous step (what detection uses)
     odour_age_s: float
     detected: bool
     wind_n_m_s: float
@@ -480,6 +481,7 @@ class MissionRunner:
         self._wide: WideCast | None = None
         self._cmd = (0.0, 0.0, 0.0)
         self._nav_phase = Phase.WAIT
+        self._peak: float | None = None
         self._last_status: tuple | None = None
         self.tel: Telemetry | None = None
 
@@ -598,7 +600,8 @@ class MissionRunner:
         s = Sample(t_s=tel.t_s, phase=self.phase.value, nav_phase=self._nav_phase.name,
                    pos_t_s=_nan(tel.position_t_s), north_m=p[0], east_m=p[1], down_m=p[2],
                    vn_m_s=v[0], ve_m_s=v[1], vd_m_s=v[2],
-                   odour=_nan(tel.odour), odour_age_s=_nan(tel.odour_age_s), detected=detected,
+                   odour=_nan(tel.odour), odour_peak=_nan(self._peak), odour_age_s=_nan(tel.odour_age_s),
+                   detected=detected,
                    wind_n_m_s=w[0], wind_e_m_s=w[1], cmd_n_m_s=self._cmd[0], cmd_e_m_s=self._cmd[1],
                    cmd_d_m_s=self._cmd[2], mode=tel.mode_name, battery_pct=_nan(tel.battery_pct),
                    t_c_s=float(self.navigator.state.t_c_s[0]))
@@ -722,6 +725,7 @@ class MissionRunner:
         tel = self.v.telemetry()
         self.t_search_s = tel.t_s
         self.event("searching: waiting for odour")
+        t_prev = tel.t_s
         while True:
             tel = self.fly_step(tel)
             t = tel.t_s
@@ -729,9 +733,15 @@ class MissionRunner:
                         and tel.odour_age_s <= fs.odour_stale_s)
             if not odour_ok:
                 self.warn_once("odour_stale", "odour readings stale or missing: treated as no detection")
-            detected = bool(odour_ok and tel.odour >= thr)
-            if detected and (self.peak_odour is None or tel.odour > self.peak_odour):
-                self.peak_odour, self.peak_odour_ned_m = float(tel.odour), tel.position_ned_m
+            # The strongest reading since the last step: a puff between two steps counts.
+            peak = self.v.odour_peak_since(t_prev) if odour_ok else None
+            if peak is None and odour_ok:
+                peak = tel.odour
+            t_prev = t
+            self._peak = peak
+            detected = bool(peak is not None and peak >= thr)
+            if detected and (self.peak_odour is None or peak > self.peak_odour):
+                self.peak_odour, self.peak_odour_ned_m = float(peak), tel.position_ned_m
             wind_ok = tel.wind_valid(fs.wind_stale_s, fs.max_wind_m_s)
             wind = tel.wind_ned_m_s if wind_ok else (0.0, 0.0)
             out = self.navigator.step(t, np.array([detected]), np.array([wind], dtype=float))
@@ -744,7 +754,7 @@ class MissionRunner:
                 if self._wide is not None:
                     self._wide = None
                     self.event("plume re-acquired")
-            if self.arrival.update(t, tel.odour if odour_ok else None, self.t_last_detection_s):
+            if self.arrival.update(t, peak, self.t_last_detection_s):
                 a = m.arrival
                 why = f"strong odour (>= {a.odour_level}) at t={self.arrival.t_strong_s:.1f}s"
                 if a.quiet_s > 0:

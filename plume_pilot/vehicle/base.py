@@ -152,6 +152,13 @@ class Vehicle(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None: ...
 
+    def odour_peak_since(self, t_s: float) -> float | None:
+        """The strongest odour reading stamped after vehicle time ``t_s`` (None if none).
+        A step-based caller uses it so that no puff between two steps is missed; backends
+        that keep only the latest reading return that."""
+        tel = self.telemetry()
+        return tel.odour
+
     def stream_stats(self) -> dict:
         """Setpoint-stream and command statistics (for benchmarks); backends may extend."""
         return {}

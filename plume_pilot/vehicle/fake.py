@@ -70,6 +70,7 @@ class FakeVehicle(Vehicle):
         self.takeoff_alt: float | None = None
         self.odour: float | None = None
         self.odour_t: float | None = None
+        self.odour_hist: list[tuple[float, float]] = []
         self.wind: tuple[float, float] | None = None
         self.wind_t: float | None = None
         self.last_seen_t = 0.0  # newest vehicle time the pilot has received
@@ -150,6 +151,8 @@ class FakeVehicle(Vehicle):
         c = self.odour_fn(self.t_s, pos)
         if c is not None:
             self.odour, self.odour_t = c, self.t_s
+            self.odour_hist.append((self.t_s, c))
+            del self.odour_hist[:-400]
         w = self.wind_fn(self.t_s, pos)
         if w is not None:
             self.wind, self.wind_t = w, self.t_s
@@ -173,6 +176,10 @@ class FakeVehicle(Vehicle):
             heartbeat_age_s=hb_age, link_ok=not self._link_down(),
             ready_to_arm=self.t_s >= self.faults.not_ready_until_s, position_t_s=now,
         )
+
+    def odour_peak_since(self, t_s: float) -> float | None:
+        vals = [c for t, c in self.odour_hist if t_s + 1e-9 < t <= self.last_seen_t + 1e-9]
+        return max(vals) if vals else None
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
         start = self.t_s

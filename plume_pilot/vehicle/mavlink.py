@@ -183,6 +183,7 @@ class MavlinkVehicle(Vehicle):
         self._wind_t = None
         self._odour = None
         self._odour_t = None
+        self._odour_hist: deque[tuple[float, float]] = deque(maxlen=400)
         self._home_amsl_m: float | None = None
         self._amsl_m: float | None = None
         self._rel_alt_m: float | None = None
@@ -360,6 +361,7 @@ class MavlinkVehicle(Vehicle):
             name = msg.name.decode() if isinstance(msg.name, bytes) else msg.name
             if name.rstrip("\x00") == "ODOR":
                 self._odour, self._odour_t = float(msg.value), msg.time_boot_ms / 1000.0
+                self._odour_hist.append((self._odour_t, self._odour))
         elif typ == "WIND_COV":
             # PX4: wind_x/wind_y are the north/east air velocity (where it blows TO).
             self._wind = (float(msg.wind_x), float(msg.wind_y))
@@ -401,6 +403,11 @@ class MavlinkVehicle(Vehicle):
                 heartbeat_age_s=hb_age, link_ok=hb_age is not None and hb_age < 3.0,
                 position_t_s=self._pos_t,
             )
+
+    def odour_peak_since(self, t_s: float) -> float | None:
+        with self._lock:
+            vals = [c for t, c in self._odour_hist if t > t_s + 1e-9]
+        return max(vals) if vals else None
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
         with self._cond:
