@@ -304,11 +304,13 @@ class ArrivalDetector:
         # a flight cannot declare arrival.
         full = c.min_fraction == 0 or t_s - self._buf[0][0] >= c.window_s * 0.95
         if full and self.strong():
-            self.t_strong_s = t_s
+            # The time of the newest strong reading, not of this check: the quiet period
+            # counts from the odour itself.
+            self.t_strong_s = max(t for t, h in self._buf if h)
         if self.t_strong_s is None:
             return False
         if c.quiet_s <= 0:
-            return self.t_strong_s == t_s
+            return True
         last = max(self.t_strong_s, t_last_detection_s or self.t_strong_s)
         return t_s - last >= c.quiet_s
 
