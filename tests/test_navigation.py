@@ -55,7 +55,6 @@ def test_cast_legs_duration_angle_bounds_and_alternation():
     on = 10
     seq = [1] * on + [0] * 400
     nav, out = fly(seq, seed=42)
-    t_c = on * DT
     cast = [(t, v) for t, v, ph in out if ph == Phase.CAST]
     angles = np.array([angle_to_upwind(v) for _t, v in cast])
     # One alpha for the whole cycle, within [30, 120] degrees of upwind.
