@@ -142,7 +142,7 @@ def plot_flight(png: Path, scenario_path: Path, states: list[dict], seed: int = 
 
 
 def run_demo(mission_path: Path = DEMO_MISSION, scenario_path: Path = DEMO_SCENARIO, *,
-             out_dir: Path | None = None, speed: float = 15.0, autopilot: str = "px4", seed: int = 0,
+             out_dir: Path | None = None, speed: float = 10.0, autopilot: str = "px4", seed: int = 0,
              plot: bool = True, quiet: bool = False) -> dict:
     """Fly the demo; returns a dict with the pilot's outcome, the truth's verdict and paths."""
     from plume_pilot.fly import fly_mission
@@ -240,7 +240,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mission", default=str(DEMO_MISSION), help=argparse.SUPPRESS)
     p.add_argument("--scenario", default=str(DEMO_SCENARIO), help=argparse.SUPPRESS)
     p.add_argument("--out", help="output directory (default ./plume-pilot-demo/<timestamp>)")
-    p.add_argument("--speed", type=float, default=15.0, help="SITL speed-up factor (default 15)")
+    # 10x: a demo flight (~100-250 s of sim time) takes 10-25 s. Faster factors work too, but
+    # the SITL catches up scheduling hiccups in bursts, and at 20x a 50 ms stall of the machine
+    # is a whole second of vehicle time without setpoints (PX4's offboard-loss limit).
+    p.add_argument("--speed", type=float, default=10.0, help="SITL speed-up factor (default 10)")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")

@@ -28,7 +28,7 @@ def test_demo_flies_and_reports(tmp_path, capsys):
     sp = tmp_path / "scenario.yaml"
     sp.write_text(yaml.safe_dump(scen))
     out = tmp_path / "out"
-    rc = main(["demo", "--out", str(out), "--scenario", str(sp), "--speed", "20", "--seed", "3", "--quiet"])
+    rc = main(["demo", "--out", str(out), "--scenario", str(sp), "--speed", "10", "--seed", "3", "--quiet"])
     text = capsys.readouterr().out
     assert rc == 0, text
     assert "result: SUCCESS" in text and str(out) in text

@@ -26,7 +26,7 @@ from plume_pilot.mission import load_mission
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 
 SPEED = 20.0
-# Backstop: the SITL exits by itself after this much sim time (10 s wall at 20x).
+# Backstop: the SITL exits by itself after this much sim time (10-20 s wall).
 DURATION_S = 200.0
 
 
@@ -52,7 +52,7 @@ def write_files(tmp: Path, scenario: dict | None = None, mission: dict | None = 
     return sp, mp
 
 
-def fly(tmp: Path, *, scenario=None, mission=None, autopilot="px4", seed=0, stop_at_s=None):
+def fly(tmp: Path, *, scenario=None, mission=None, autopilot="px4", seed=0, stop_at_s=None, speed=SPEED):
     sp, mp = write_files(tmp, scenario, mission)
     m = load_mission(mp)
     truth = tmp / "truth.jsonl"
@@ -65,7 +65,7 @@ def fly(tmp: Path, *, scenario=None, mission=None, autopilot="px4", seed=0, stop
                 if vehicle.telemetry().t_s >= stop_at_s:
                     stop.set()
         threading.Thread(target=trigger, daemon=True).start()
-    with SitlProcess(sp, port, speed=SPEED, autopilot=autopilot, seed=seed, truth=truth, log=tmp / "sitl.log",
+    with SitlProcess(sp, port, speed=speed, autopilot=autopilot, seed=seed, truth=truth, log=tmp / "sitl.log",
                      duration_s=DURATION_S):
         res = fly_mission(m, vehicle, tmp, quiet=True, stop_event=stop if stop_at_s is not None else None)
     states, events, final = read_truth(truth)
@@ -87,7 +87,9 @@ def closest_during(states, t_end_s) -> float:
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_reaches_source(tmp_path, autopilot):
-    res, states, events, final = fly(tmp_path, autopilot=autopilot, seed=3)
+    # The long flight at 10x: at 20x a 50 ms stall of a loaded machine (the SITL then
+    # catches up in a burst) is a whole second of vehicle time without setpoints.
+    res, states, events, final = fly(tmp_path, autopilot=autopilot, seed=3, speed=10.0)
     s = res.summary
     assert s["outcome"] == "arrived", s["reason"]
     # The truth: the vehicle came within the scenario's widest success radius of the source

@@ -380,6 +380,9 @@ class MavlinkVehicle(Vehicle):
             self._amsl_m, self._rel_alt_m = msg.alt / 1000.0, msg.relative_alt / 1000.0
         elif typ == "HOME_POSITION":
             self._home_amsl_m = msg.altitude / 1000.0
+        elif typ == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs (standard)
+                self._send(self.conn.mav.timesync_send, time.monotonic_ns(), msg.ts1)
         elif typ == "COMMAND_ACK":
             self._acks[msg.command] = (msg.result, mono)
         elif typ == "STATUSTEXT":
