@@ -251,8 +251,15 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
               scenario: str | Path | None = None, mission: str | Path | None = None,
               seed: int = 0) -> dict:
     """Fly ``n_flights`` consecutive SITL flights at ``speed`` x real time and report the
-    setpoint rate and command latency sustained in vehicle time, and the offboard-loss
-    failsafes the SITL's truth file records (there should be none)."""
+    setpoint rate and command latency sustained in vehicle time, and the setpoint-loss
+    failsafes the SITL's truth file records (PX4 offboard loss / ArduPilot GUIDED timeout;
+    there should be none).
+
+    Rates are counted in the pilot's estimate of vehicle time at each send: mean, worst and
+    1st-percentile setpoints per vehicle second (sliding 1-s windows), windows below 10 Hz,
+    longest gap. Latency is COMMAND_LONG -> COMMAND_ACK, in vehicle and wall seconds.
+    Each flight is ``missions/bench.yaml`` (take off, <= 25 s of search, land) in
+    ``missions/sitl/demo.yaml`` with seed ``seed + i``."""
     import tempfile
 
     from plume_pilot.demo import BENCH_MISSION, DEMO_SCENARIO, SitlProcess
@@ -287,6 +294,9 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
                 "outcome": res.outcome.outcome,
                 "mean_rate_hz": res.stream.get("mean_rate_hz"),
                 "min_rate_1s_hz": res.stream.get("min_rate_1s_hz"),
+                "p01_rate_1s_hz": res.stream.get("p01_rate_1s_hz"),
+                "windows_1s": res.stream.get("windows_1s", 0),
+                "windows_below_10hz": res.stream.get("windows_below_10hz", 0),
                 "max_gap_s": res.stream.get("max_gap_s"),
                 "command_latency_vehicle_s": [c["vehicle_s"] for c in lat],
                 "command_latency_wall_s": [c["wall_s"] for c in lat],
@@ -299,6 +309,9 @@ def bench_fly(speed: float, n_flights: int, *, autopilot: str = "px4",
         "speed": speed, "n_flights": n_flights, "autopilot": autopilot,
         "setpoint_rate_hz_mean": float(np.mean([f["mean_rate_hz"] for f in fin])) if fin else float("nan"),
         "setpoint_rate_hz_worst_1s": float(min(f["min_rate_1s_hz"] for f in fin)) if fin else float("nan"),
+        "setpoint_rate_hz_p01_1s": float(min(f["p01_rate_1s_hz"] for f in fin)) if fin else float("nan"),
+        "setpoint_windows_1s": int(sum(f["windows_1s"] for f in fin)),
+        "setpoint_windows_below_10hz": int(sum(f["windows_below_10hz"] for f in fin)),
         "setpoint_max_gap_s": float(max(f["max_gap_s"] for f in fin)) if fin else float("nan"),
         "command_latency_vehicle_s_median": float(np.median(lat_v)) if lat_v else float("nan"),
         "command_latency_vehicle_s_max": float(np.max(lat_v)) if lat_v else float("nan"),

@@ -630,7 +630,7 @@ class MavlinkVehicle(Vehicle):
     def stream_stats(self) -> dict:
         """Setpoint rate in vehicle time over the stream sessions (mean, worst 1-s window,
         longest gap), and the command round-trip latencies (wall and vehicle time)."""
-        n, span, gaps, worst = 0, 0.0, [], float("inf")
+        n, span, gaps, windows = 0, 0.0, [], []
         for sent in self.sessions:
             n += len(sent)
             if len(sent) < 2:
@@ -642,12 +642,16 @@ class MavlinkVehicle(Vehicle):
                 while sent[j] < t - 1.0:
                     j += 1
                 if t - sent[0] >= 1.0:
-                    worst = min(worst, i - j + 1)
+                    windows.append(i - j + 1)  # setpoints in the vehicle second ending here
+        windows.sort()
         return {
             "setpoints_sent": n,
             "stream_vehicle_s": span,
             "mean_rate_hz": (n - len(self.sessions)) / span if span > 0 else float("nan"),
-            "min_rate_1s_hz": worst if worst != float("inf") else float("nan"),
+            "min_rate_1s_hz": windows[0] if windows else float("nan"),
+            "p01_rate_1s_hz": windows[len(windows) // 100] if windows else float("nan"),
+            "windows_1s": len(windows),
+            "windows_below_10hz": sum(1 for w in windows if w < 10),
             "max_gap_s": max(gaps) if gaps else float("nan"),
             "commands": list(self.command_latency),
         }
