@@ -281,10 +281,17 @@ def test_px4_takeoff_altitude_is_amsl():
 def test_rtl_returns_home_and_lands():
     for flavour in ("px4", "ardupilot"):
         h = Harness(flavour=flavour)
+        start = h.ap.scenario.vehicle_start_ned_m
         h.arm_and_takeoff()
+        # Home is the arming position (not the local origin, which is where the source is).
+        assert h.ap.home_ned[:2] == (start[0], start[1])
+        home = h.messages("HOME_POSITION")[-1][1]
+        lat, lon = h.ap.latlon(start[0], start[1])
+        assert (home.latitude, home.longitude) == (round(lat * 1e7), round(lon * 1e7))
+        h.ap.pos[0] += 6.0  # displaced, as if the vehicle had flown off
         assert h.command(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACC
         h.run_until(lambda: h.ap.on_ground, 60.0)  # noqa: B023
-        assert math.hypot(h.ap.pos[0], h.ap.pos[1]) < 0.35, flavour
+        assert math.hypot(h.ap.pos[0] - start[0], h.ap.pos[1] - start[1]) < 0.35, flavour
         assert h.ap.truth.events and max(-r["ned_m"][2] for r in h.truth if r["type"] == "state") \
             == pytest.approx(h.ap.params.rtl_alt_m, abs=0.15)
 

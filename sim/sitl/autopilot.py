@@ -478,6 +478,9 @@ class Autopilot:
             self.armed = True
             self.flown_since_arm = False
             self.ground_since_us = self.t_us
+            # Home is where the vehicle arms, as on PX4 and ArduPilot: RTL returns there.
+            self.home_ned = (self.pos[0], self.pos[1], self.home_ned[2])
+            self._send(self._msg_home_position())
             self._event("armed")
             self._statustext(mavlink.MAV_SEVERITY_INFO, "Armed")
             return ACCEPTED
@@ -1023,9 +1026,11 @@ class Autopilot:
 
     def _msg_home_position(self):
         h = self.scenario.home
-        return self.mav.home_position_encode(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)),
-                                             int(round(h.alt_m * 1000)), self.home_ned[0],
-                                             self.home_ned[1], self.home_ned[2], [1.0, 0.0, 0.0, 0.0],
+        lat, lon = self.latlon(self.home_ned[0], self.home_ned[1])
+        hn, he, hd = self.home_ned
+        return self.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                             int(round((h.alt_m - hd) * 1000)), hn,
+                                             he, hd, [1.0, 0.0, 0.0, 0.0],
                                              0.0, 0.0, 0.0, self.t_us)
 
     def _msg_wind_cov(self):

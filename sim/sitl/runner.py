@@ -42,7 +42,11 @@ from sim.sitl.link import Packer, UdpEndpoint
 TIMESYNC_ID = mavlink.MAVLINK_MSG_ID_TIMESYNC
 LOCKSTEP_LEAD_MS = 100
 LOCKSTEP_IDLE_S = 1.0
-_MAX_LAG_WALL_S = 0.5
+# If the process was stalled (scheduler, GC) the sim falls behind its target. Catching up
+# in one burst would run that much sim time with no chance for the client to answer (at 20x
+# a 50 ms stall is a second of vehicle time: an offboard-loss failsafe caused by the
+# simulator itself). Beyond this much sim time behind, the sim drops the lag instead.
+_MAX_LAG_SIM_S = 0.1
 
 
 class TruthWriter:
@@ -186,8 +190,7 @@ class Runner:
                 if ap.t_us + step_us <= target_us:
                     ap.step()
                     self._flush()
-                    lag_s = (target_us - ap.t_us) / (speed * 1e6)
-                    if lag_s > _MAX_LAG_WALL_S:
+                    if (target_us - ap.t_us) / 1e6 > _MAX_LAG_SIM_S:
                         self.counters["overruns"] += 1
                         wall0, sim0_us = now, ap.t_us
                 else:
