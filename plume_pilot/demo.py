@@ -180,7 +180,13 @@ def run_demo(mission_path: Path = DEMO_MISSION, scenario_path: Path = DEMO_SCENA
 def judge(summary: dict, states: list[dict], final: dict | None) -> dict:
     """The ground truth's verdict on the search (up to the pilot's end of mission, so a
     return-to-launch afterwards cannot count): closest approach to the source, and the
-    paper's criterion, crossing the source line (x = 0) within a radius."""
+    paper's criterion, crossing the source line (x = 0) within a radius.
+
+    ``success`` is the truth's alone: the vehicle came within the scenario's largest radius
+    of the source during the search. Whether the pilot *knew* it (declared arrival) is a
+    separate question, reported as ``arrival_declared`` and ``pilot_claim_correct``; a
+    pilot that declares arrival far from the source is wrong, and one that reaches the
+    source but calls the plume lost has missed it."""
     t_end = summary["times_s"]["end"] or 0.0
     during = [s for s in states if s["t_s"] <= t_end + 1e-6]
     closest = min((math.hypot(*s["plume_xy_m"]) for s in during), default=float("nan"))
@@ -189,12 +195,14 @@ def judge(summary: dict, states: list[dict], final: dict | None) -> dict:
     crossed = t_x is not None and t_x <= t_end + 1e-6
     y_x = (final or {}).get("crossing_plume_y_m") if crossed else None
     radius = radii[-1] if radii else 2.0
+    reached = bool(closest <= radius)
     return {
         "search_end_s": t_end, "closest_approach_m": closest, "success_radius_m": radius,
         "crossed_source_line": crossed, "crossing_y_m": y_x,
         "crossing_success": {str(r): bool(crossed and abs(y_x) <= r) for r in radii},
         "arrival_declared": summary["outcome"] == "arrived",
-        "success": bool(summary["outcome"] == "arrived" and closest <= radius),
+        "success": reached,
+        "pilot_claim_correct": (summary["outcome"] == "arrived") == reached,
         "autopilot_failsafes": (final or {}).get("failsafes", []),
     }
 
@@ -226,7 +234,10 @@ def _handler(args: argparse.Namespace) -> int:
         e = p["source_estimate"]["ned_m"]
         print(f"pilot's source estimate (strongest odour) N {e[0]:.1f} E {e[1]:.1f}: "
               f"{v['source_estimate_error_m']:.2f} m from the true source")
-    print(f"result: {'SUCCESS' if v['success'] else 'NOT REACHED'}")
+    claim = ("declared arrival" if v["arrival_declared"] else f"did not declare arrival ({p['outcome']})")
+    agree = "agrees with the truth" if v["pilot_claim_correct"] else "DISAGREES with the truth"
+    print(f"pilot {claim}: {agree}")
+    print(f"result (ground truth): {'SUCCESS, reached the source' if v['success'] else 'NOT REACHED'}")
     print(f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl, verdict.json"
           f"{', flight.png' if r['png'] else ''})")
     return 0 if v["success"] else 1

@@ -31,7 +31,7 @@ def test_demo_flies_and_reports(tmp_path, capsys):
     rc = main(["demo", "--out", str(out), "--scenario", str(sp), "--speed", "10", "--seed", "3", "--quiet"])
     text = capsys.readouterr().out
     assert rc == 0, text
-    assert "result: SUCCESS" in text and str(out) in text
+    assert "result (ground truth): SUCCESS" in text and str(out) in text
     for name in ("flight.tlog", "trajectory.csv", "summary.json", "truth.jsonl", "verdict.json",
                  "flight.png"):
         assert (out / name).stat().st_size > 0, name
@@ -53,5 +53,12 @@ def test_judge_counts_only_the_search():
     assert v["closest_approach_m"] == 5.0 and not v["success"] and not v["crossed_source_line"]
     v = judge({"outcome": "arrived", "times_s": {"end": 20.0}}, states, final)
     assert v["success"] and v["crossed_source_line"] and v["crossing_success"]["0.5"]
-    v = judge({"outcome": "max_time", "times_s": {"end": 20.0}}, states, final)
-    assert not v["success"]
+    assert v["pilot_claim_correct"]
+    # Reached but not recognised: the truth says success, the pilot's claim is wrong.
+    v = judge({"outcome": "plume_lost", "times_s": {"end": 20.0}}, states, final)
+    assert v["success"] and not v["arrival_declared"] and not v["pilot_claim_correct"]
+    # A false arrival claim 5 m from the source.
+    v = judge({"outcome": "arrived", "times_s": {"end": 10.0}}, states, final)
+    assert not v["success"] and not v["pilot_claim_correct"]
+    v = judge({"outcome": "max_time", "times_s": {"end": 10.0}}, states, final)
+    assert not v["success"] and v["pilot_claim_correct"]
