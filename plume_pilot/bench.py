@@ -105,12 +105,15 @@ def bench_runner(
     k_all = xy0.shape[0]
     done = np.zeros(k_all, dtype=bool)
 
+    # Each step is timed on its own; rates are from the median step, so one scheduler
+    # hiccup cannot move the figure.
     fw_v = copy.deepcopy(fw0)
     xy = xy0.copy()
-    tic = time.perf_counter()
+    vec_steps = []
     for k in range(steps):
+        tic = time.perf_counter()
         _, xy = advance(fw_v, t0 + k * dt, xy, done, dt)
-    vec_s = time.perf_counter() - tic
+        vec_steps.append(time.perf_counter() - tic)
 
     # Agreement: the first brute_steps of both paths from the same copy.
     fw_a, fw_b = copy.deepcopy(fw0), copy.deepcopy(fw0)
@@ -120,16 +123,17 @@ def bench_runner(
     seeds = fw_b.navigator.state.seeds
     navs = [Navigator(fw_b.navigator.params, seeds[i : i + 1]) for i in range(k_all)]
     xb = xy0.copy()
-    tic = time.perf_counter()
+    brute = []
     for k in range(brute_steps):
+        tic = time.perf_counter()
         xb = _brute_step(fw_b, navs, t0 + k * dt, xb, dt)
-    brute_s = time.perf_counter() - tic
-    vec_rate = k_all * steps / vec_s
-    brute_rate = k_all * brute_steps / brute_s
+        brute.append(time.perf_counter() - tic)
+    vec_rate = k_all / float(np.median(vec_steps))
+    brute_rate = k_all / float(np.median(brute))
     return {
         "fields x fliers": f"{n_fields} x {n_fliers} (TI 0.15, puffs {fw0.puffs.n_puffs}, t = {t0:.0f} s)",
-        "vectorised flier-steps/s": vec_rate,
-        "brute-force flier-steps/s": brute_rate,
+        "vectorised flier-steps/s (median of steps)": vec_rate,
+        "brute-force flier-steps/s (median of steps)": brute_rate,
         "speed-up (vectorised / brute force)": vec_rate / brute_rate,
         "same positions after brute-force steps": bool(np.array_equal(xa, xb)),
     }

@@ -22,7 +22,8 @@ time_limit_s: 5.0
 def test_bench_runner_agrees_with_brute_force() -> None:
     res = bench.bench_runner(n_fields=2, n_fliers=3, steps=3, brute_steps=2, warm_s=8.0)
     assert res["same positions after brute-force steps"] is True
-    assert res["vectorised flier-steps/s"] > 0 and res["brute-force flier-steps/s"] > 0
+    assert res["vectorised flier-steps/s (median of steps)"] > 0
+    assert res["brute-force flier-steps/s (median of steps)"] > 0
 
 
 def test_bench_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -50,8 +51,8 @@ def test_bench_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     assert rc == 0
     out = capsys.readouterr().out
     for label in (
-        "vectorised flier-steps/s",
-        "brute-force flier-steps/s",
+        "vectorised flier-steps/s (median of steps)",
+        "brute-force flier-steps/s (median of steps)",
         "speed-up",
         "sweep wall time (s)",
         "peak RSS",
