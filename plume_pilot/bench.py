@@ -46,12 +46,19 @@ from plume_pilot.experiment import (
 from plume_pilot.navigation import Navigator
 from sim.plume import reference_concentration
 
-# Sections of the bench owned by other subsystems: (module, function, call). ``call(fn,
+# Sections of the bench owned by other subsystems: (module, function, label, call). ``call(fn,
 # args)`` runs the section with the parsed bench arguments and returns {label: value}. A
 # section is skipped when its module is not importable (and with --no-hooks).
-HOOKS: tuple[tuple[str, str, Callable[[Callable[..., dict], argparse.Namespace], dict]], ...] = (
-    ("plume_pilot.sitl_cli", "bench_sitl", lambda fn, args: fn()),
-    ("plume_pilot.fly", "bench_fly", lambda fn, args: fn(speed=20.0, n_flights=3)),
+# The SITL is measured at the issue's 20x target and flat out; the pilot's stream at 1x
+# and over 20 consecutive flights at 20x (no offboard-loss failsafe may fire).
+HOOKS: tuple[tuple[str, str, str, Callable[[Callable[..., dict], argparse.Namespace], dict]], ...] = (
+    ("plume_pilot.sitl_cli", "bench_sitl", "20x, one client at 20 Hz",
+     lambda fn, args: fn(speed=20.0, duration_s=120.0)),
+    ("plume_pilot.sitl_cli", "bench_sitl", "flat out (1000x asked)",
+     lambda fn, args: fn(speed=1000.0, duration_s=300.0)),
+    ("plume_pilot.fly", "bench_fly", "1x, 1 flight", lambda fn, args: fn(speed=1.0, n_flights=1)),
+    ("plume_pilot.fly", "bench_fly", "20x, 20 consecutive flights",
+     lambda fn, args: fn(speed=20.0, n_flights=20)),
 )
 
 _PAPER_DIR = Path(__file__).resolve().parents[1] / "missions" / "paper"
@@ -180,7 +187,7 @@ def run_hooks(args: argparse.Namespace, stream: Any) -> bool:
     """Run the other subsystems' sections; returns False if one of them failed (its error
     is printed in its section and the others still run)."""
     ok = True
-    for mod_name, fn_name, call in HOOKS:
+    for mod_name, fn_name, label, call in HOOKS:
         try:
             mod = importlib.import_module(mod_name)
         except ModuleNotFoundError as e:
@@ -190,7 +197,7 @@ def run_hooks(args: argparse.Namespace, stream: Any) -> bool:
         fn = getattr(mod, fn_name, None)
         if fn is None:
             continue
-        title = f"{mod_name}.{fn_name}"
+        title = f"{mod_name}.{fn_name}: {label}"
         try:
             values = call(fn, args)
         except Exception as e:  # noqa: BLE001 - a failing section must not hide the others
