@@ -413,6 +413,48 @@ def fig_success(out: Path, summary: dict, key: str, ax: Any = None, write: bool 
     return name
 
 
+def fig_success_grid(out: Path, summary: dict, keys: list[str], radius: float) -> str:
+    """Success vs the first swept key, one line per combination of the others, at one radius.
+
+    A multi-key sweep cannot share :func:`fig_success`'s one-line-per-radius layout: the
+    points at one x would belong to different values of the other keys."""
+    x_key, others = keys[0], keys[1:]
+    name = f"success_vs_{x_key.split('.')[-1]}"
+    lines: dict[tuple, list[tuple[float, float, float, float | None]]] = {}
+    for e in _entries(summary, radius):
+        x = _value(e, x_key)
+        if x is None or e["success_rate"] is None or e["reference"]:
+            continue
+        label = tuple(e["params"].get(k) for k in others)
+        lines.setdefault(label, []).append(
+            (x, e["success_rate"], e["success_sd"], e.get("straight_upwind_baseline")))
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    rows = []
+    for i, (label, pts) in enumerate(sorted(lines.items(), key=lambda kv: str(kv[0]))):
+        pts.sort()
+        x, y, sd = (np.array([p[j] for p in pts]) for j in range(3))
+        text = ", ".join(f"{k.split('.')[-1]} = {v:g}" for k, v in zip(others, label, strict=True))
+        ax.errorbar(x, y, yerr=sd, marker="os^dv"[i % 5], capsize=3, color=f"C{i}", label=text)
+        base = [(p[0], p[3]) for p in pts if p[3] is not None]
+        if base:
+            bx, by = zip(*base, strict=True)
+            ax.plot(bx, by, ls=":", color=f"C{i}", alpha=0.7, lw=1)
+        rows += [[*label, p[0], p[1], p[2], p[3]] for p in pts]
+    ax.plot([], [], ls=":", color="0.3", label="straight-upwind baseline (|y0| <= R)")
+    ax.set_xlabel(x_key)
+    ax.set_ylabel(f"success rate at R = {radius:g} m (started flights)")
+    ax.set_ylim(0, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("success, error bars = SD over fields", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / f"{name}.png", dpi=120)
+    plt.close(fig)
+    _write_csv(out / f"{name}.csv",
+               [*others, x_key, "success_rate", "success_sd_over_fields", "straight_upwind_baseline"], rows)
+    return name
+
+
 def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], radius: float) -> None:
     entries = [e for e in _entries(summary, radius) if _value(e, TI_KEY) is not None]
     if not entries:
@@ -780,7 +822,10 @@ def write_experiment_outputs(
     figures.append("fig2_velocity_field.png")
     key = _sweep_key(summary)
     rmax = max(radii)
-    if key is not None:
+    sweep_keys = list(summary["config"]["experiment"]["sweep"])
+    if len(sweep_keys) > 1:
+        figures.append(fig_success_grid(out, summary, sweep_keys, rmax) + ".png")
+    elif key is not None:
         figures.append(fig_success(out, summary, key) + ".png")
     if key == TI_KEY:
         from plume_pilot.experiment import make_batches
