@@ -296,6 +296,22 @@ def test_rtl_returns_home_and_lands():
             == pytest.approx(h.ap.params.rtl_alt_m, abs=0.15)
 
 
+def test_home_before_arming_is_where_the_vehicle_stands_not_the_source():
+    # The local origin is the odour source; a client that reads HOME_POSITION before arming
+    # (QGC's map, MAVSDK telemetry.home) must see the vehicle's own position.
+    for flavour in ("px4", "ardupilot"):
+        h = Harness(flavour=flavour)
+        start = h.ap.scenario.vehicle_start_ned_m
+        assert math.hypot(start[0], start[1]) > 10.0  # start is away from the source
+        h.run(2.5)
+        assert not h.ap.armed
+        home = h.messages("HOME_POSITION")[-1][1]
+        assert (home.x, home.y, home.z) == pytest.approx((start[0], start[1], 0.0))
+        lat, lon = h.ap.latlon(start[0], start[1])
+        assert (home.latitude, home.longitude) == (round(lat * 1e7), round(lon * 1e7)), flavour
+        assert home.altitude == round(h.ap.scenario.home.alt_m * 1000)
+
+
 def test_auto_disarm_when_armed_idle_on_ground():
     h = Harness()
     h.run(2.0)

@@ -140,7 +140,9 @@ class Autopilot:
         self.acc = [0.0, 0.0, 0.0]
         self.yaw_rad = (math.radians(scenario.vehicle_start_yaw_deg) + math.pi) % (2 * math.pi) - math.pi
         self.yaw_rate_rad_s = 0.0
-        self.home_ned = (0.0, 0.0, 0.0)
+        # Home is where the vehicle is when the estimator comes up (it starts on the ground) and
+        # is reset where it arms, as on PX4/ArduPilot; never the local origin (the source).
+        self.home_ned = (sn, se, 0.0)
         self.armed = False
         self.on_ground = sd >= -1e-6
         self.flown_since_arm = False
