@@ -312,6 +312,13 @@ def test_home_before_arming_is_where_the_vehicle_stands_not_the_source():
         assert home.altitude == round(h.ap.scenario.home.alt_m * 1000)
 
 
+def test_extended_sys_state_vtol_state_undefined_for_a_quadrotor():
+    h = Harness()
+    h.run(1.0)
+    ess = h.messages("EXTENDED_SYS_STATE")
+    assert ess and all(m.vtol_state == mavlink.MAV_VTOL_STATE_UNDEFINED for _, m in ess)
+
+
 def test_auto_disarm_when_armed_idle_on_ground():
     h = Harness()
     h.run(2.0)

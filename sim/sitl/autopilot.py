@@ -985,7 +985,8 @@ class Autopilot:
                                               int(round(self.battery_pct)))
 
     def _msg_extended_sys_state(self):
-        return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_MC, self._landed_state())
+        # A quadrotor is not a VTOL: vtol_state UNDEFINED (as PX4 sends for multicopters).
+        return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, self._landed_state())
 
     def _msg_attitude(self):
         # Tilt from the horizontal acceleration in body axes (small-angle multicopter).
