@@ -366,3 +366,21 @@ def test_garbage_datagrams_over_udp_do_not_disturb_the_vehicle(client, tmp_path)
     final = read_truth(truth)[-1]
     assert final["link"]["rx_bad_frames"] >= 1900
     assert final["counters"].get("handler_errors", 0) == 0
+
+
+def test_endpoint_that_cannot_bind_closes_its_socket(monkeypatch):
+    import socket
+
+    from sim.sitl import link
+
+    made = []
+
+    class Recording(socket.socket):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append(self)
+
+    monkeypatch.setattr(link.socket, "socket", Recording)
+    with pytest.raises(OSError):
+        link.UdpEndpoint("udpin:256.0.0.1:14550")  # not an address: bind fails
+    assert len(made) == 1 and made[0].fileno() == -1  # closed, not leaked

@@ -139,8 +139,12 @@ class UdpEndpoint:
         if kind == "udpout":
             self.peer = (host, port)
         else:
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            self.sock.bind((host, port))
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self.sock.bind((host, port))
+            except OSError:
+                self.sock.close()  # the caller never gets this endpoint to close
+                raise
         self.tx_errors = 0
 
     def fileno(self) -> int:
