@@ -2,10 +2,10 @@
 
 Clock modes (all timing rules stay in sim time; only *how fast* sim time passes changes):
 
-* ``speed K``: sim time = K x wall time. If the machine cannot keep up, the sim runs as
-  fast as it can and the lag is dropped every 0.5 s wall (``overruns`` counted) rather
-  than bursting to catch up. Input is polled between every step, so a message is stamped
-  with the sim time of the step it arrives in.
+* ``speed K``: sim time = K x wall time. If the machine cannot keep up or was stalled, a
+  lag of more than ``_MAX_LAG_SIM_S`` (0.1 s of sim time) is dropped (``overruns``
+  counted) rather than run off in a burst. Input is polled between every step, so a
+  message is stamped with the sim time of the step it arrives in.
 * ``lockstep``: the client echoes the vehicle time it has seen, with
   ``SET_POSITION_TARGET_LOCAL_NED.time_boot_ms`` (the newest vehicle time it has received)
   or by answering the TIMESYNC requests the vehicle then sends at 10 Hz (``ts1`` = vehicle
