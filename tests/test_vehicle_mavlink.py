@@ -250,3 +250,16 @@ def test_rejected_command_raises(link):
         v._command("bogus", 31999)
     assert e.value.result == "UNSUPPORTED"
     assert not math.isnan(v.telemetry().t_s)
+
+
+def test_wait_until_blocks_on_a_silent_link(link):
+    """A silent link must not turn wait_until into a busy loop: each call waits its own
+    timeout (the link-lost failsafe polls with short timeouts while nothing arrives)."""
+    v, ap, _ = link
+    ap.stop()  # the autopilot goes quiet
+    assert wait_for(lambda: (v.telemetry().heartbeat_age_s or 0.0) > 2.0)
+    ratio = v.clock.ratio
+    w0 = time.monotonic()
+    v.wait_until(v.clock.t_s + 100.0, timeout_s=1.0)
+    # The lower bound cannot be flaky: returning earlier means it did not wait at all.
+    assert (time.monotonic() - w0) * ratio >= 0.9

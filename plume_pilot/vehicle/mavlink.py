@@ -413,11 +413,15 @@ class MavlinkVehicle(Vehicle):
         return max(vals) if vals else None
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
+        w0 = time.monotonic()
         with self._cond:
             while not self._closed.is_set():
                 if self.clock.t_s is not None and self.clock.t_s >= t_s - 1e-6:
                     break
-                last = self._last_rx_mono or self._hb_mono or time.monotonic()
+                # Silence counts from the call at the earliest (as FakeVehicle does): on a
+                # link that is already silent, every call still waits its timeout instead
+                # of returning at once (the link-lost loop would spin a core).
+                last = max(self._last_rx_mono or self._hb_mono or w0, w0)
                 silent_s = (time.monotonic() - last) * self.clock.ratio
                 if silent_s >= timeout_s:
                     break
