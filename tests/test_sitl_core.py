@@ -234,6 +234,29 @@ def test_body_ned_velocity_is_rotated_by_yaw():
     assert h.ap.vel[0] == pytest.approx(0.0, abs=1e-3) and h.ap.vel[1] == pytest.approx(1.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("frame", [mavlink.MAV_FRAME_BODY_OFFSET_NED, 12])  # 12 = BODY_FRD
+def test_body_offset_position_with_one_axis_is_rotated_by_yaw(frame):
+    h = Harness()
+    h.arm_and_takeoff()
+    h.start_offboard()
+    h.stream = None
+    hold = 0b100111111000  # position + yaw
+    for _ in range(100):  # face east
+        p = h.ap.pos
+        h.send(h.setpoint_msg(0, 0, 0, mask=hold, pos=(p[0], p[1], p[2]), yaw=math.pi / 2))
+        h.run(0.05)
+    n0, e0, d0 = h.ap.pos
+    # 3 m forward, right and down not commanded: the target is 3 m east of here.
+    fwd_only = 0b110111111110
+    h.send(h.setpoint_msg(0, 0, 0, mask=fwd_only, frame=frame, pos=(3.0, 0.0, 0.0)))
+    sp = h.ap.setpoint
+    assert sp.pos[0] == pytest.approx(n0, abs=1e-6) and sp.pos[1] == pytest.approx(e0 + 3.0, abs=1e-6)
+    assert h.ap.params.set("COM_OF_LOSS_T", 60.0)[0]  # one setpoint, then fly to it
+    h.run(15.0)
+    assert h.ap.mode == "OFFBOARD"
+    assert (h.ap.pos[0], h.ap.pos[1]) == pytest.approx((n0, e0 + 3.0), abs=0.05)
+
+
 def test_setpoint_with_nan_or_unknown_frame_is_ignored():
     h = Harness()
     h.run(2.0)

@@ -601,6 +601,8 @@ class Autopilot:
                 f, r = vx[0] or 0.0, vx[1] or 0.0
                 vx[0], vx[1] = f * c - r * s, f * s + r * c
         if frame in (FRAME_BODY_OFFSET_NED, FRAME_BODY_FRD) and (px[0] is not None or px[1] is not None):
+            # A body axis not given is a zero offset: both NED axes get a target (forward-only
+            # at yaw 90 deg is a target due east of here).
             f, r = px[0] or 0.0, px[1] or 0.0
             px[0], px[1] = self.pos[0] + f * c - r * s, self.pos[1] + f * s + r * c
         if frame in (FRAME_BODY_OFFSET_NED, FRAME_BODY_FRD, FRAME_LOCAL_OFFSET_NED) and px[2] is not None:
@@ -609,11 +611,6 @@ class Autopilot:
             for i in range(2):
                 if px[i] is not None:
                     px[i] = self.pos[i] + px[i]
-        if frame in (FRAME_BODY_OFFSET_NED, FRAME_BODY_FRD):
-            # Only one horizontal position axis given: the other is "here".
-            for i in range(2):
-                if used[i] is False and px[1 - i] is not None:
-                    px[i] = None
         yaw = msg.yaw if used[6] else None
         yaw_rate = msg.yaw_rate if used[7] else None
         self.setpoint = Setpoint(tuple(px), tuple(vx), yaw, yaw_rate, self.t_us)
