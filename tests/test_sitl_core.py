@@ -538,6 +538,24 @@ def test_timesync_answered_and_lockstep_echo_recorded():
     assert h.ap.last_echo_ms == h.ap.time_boot_ms
 
 
+def test_lockstep_echo_only_from_setpoints_for_this_vehicle():
+    # The runner's lockstep clock follows echo_ms(); a setpoint for another system (or
+    # component) is ignored by the vehicle and must not move the clock either.
+    h = Harness()
+    h.run(1.0)
+    t = h.ap.time_boot_ms
+    c = h.cli
+    mine = c.set_position_target_local_ned_encode(t, 1, 1, 1, VEL_ONLY, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    bcast = c.set_position_target_local_ned_encode(t, 0, 0, 1, VEL_ONLY, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    other_sys = c.set_position_target_local_ned_encode(t, 2, 1, 1, VEL_ONLY, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    other_comp = c.set_position_target_local_ned_encode(t, 1, 50, 1, VEL_ONLY, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                                        0)
+    assert h.ap.echo_ms(mine) == t and h.ap.echo_ms(bcast) == t
+    assert h.ap.echo_ms(other_sys) is None and h.ap.echo_ms(other_comp) is None
+    h.send(other_sys)
+    assert h.ap.last_echo_ms is None
+
+
 def _flight(seed: int) -> list[dict]:
     h = Harness(seed=seed)
     h.arm_and_takeoff()

@@ -627,6 +627,8 @@ class Autopilot:
         """Vehicle time (ms) a client message echoes, if any (for lockstep), never beyond now."""
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+            if msg.target_system not in (0, SYSID) or msg.target_component not in (0, COMPID):
+                return None  # not for us: ignored by the vehicle, so not a clock echo either
             t = int(msg.time_boot_ms)
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC and msg.tc1 != 0 and 0 < msg.ts1 <= self.t_us * 1000:
             t = int(msg.ts1 // 1_000_000)
