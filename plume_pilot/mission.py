@@ -664,6 +664,9 @@ class MissionRunner:
             raise MissionEnd("takeoff_failed", str(e), None) from None
         self.event(f"taking off to {m.takeoff_altitude_m:.1f} m")
         t0 = tel.t_s
+        # ArduPilot climbs in GUIDED (armed in it, so the heartbeat already shows it): leaving
+        # it mid-climb (typically the RC pilot's LOITER) is a takeover, with no grace period.
+        guided = tel.mode is Mode.OFFBOARD
         while True:
             tel = self.step_wait(tel.t_s + self.dt_s)
             self.record(tel, False)
@@ -672,7 +675,8 @@ class MissionRunner:
                 raise MissionEnd("takeoff_failed", "vehicle disarmed during take-off", None)
             # A pilot switching to a manual mode mid-climb has taken over (allow the 1 Hz
             # heartbeat a moment to show the take-off mode first).
-            if tel.mode in (Mode.MANUAL, Mode.LAND, Mode.RTL) and tel.t_s - t0 > 1.5:
+            if (guided and tel.mode is not Mode.OFFBOARD) or \
+                    (tel.mode in (Mode.MANUAL, Mode.LAND, Mode.RTL) and tel.t_s - t0 > 1.5):
                 self.failsafes.append("mode_changed")
                 raise MissionEnd("mode_changed", f"mode changed to {tel.mode_name} during take-off", None)
             alt = tel.altitude_m or 0.0

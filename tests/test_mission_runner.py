@@ -288,3 +288,16 @@ def test_example_script_parts_fly_a_mission():
     assert r.navigator.counters()["detections"][0] >= 1
     r.finish(end.value.action)
     assert not v.armed
+
+
+def test_guided_takeoff_flies_and_takeover_during_it_is_hands_off():
+    # ArduPilot style: armed in GUIDED and climbing in it. A mission flies normally...
+    out, v, *_ = fly(mission(), guided_takeoff=True)
+    assert out.outcome == "arrived"
+    # ...but the RC pilot switching to LOITER mid-climb has taken over: nothing more is
+    # commanded (no re-entry into GUIDED, no land on a take-off timeout).
+    out, v, r, events, _ = fly(mission(), guided_takeoff=True,
+                               faults=FakeFaults(mode_takeover=(2.0, Mode.HOLD)))
+    assert out.outcome == "mode_changed", events[-3:]
+    assert v.mode is Mode.HOLD and v.armed and not v.streaming
+    assert not [c for c in v.commands if c[0] >= 2.0]

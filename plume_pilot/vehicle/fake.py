@@ -49,7 +49,7 @@ class FakeVehicle(Vehicle):
                  velocity_tau_s: float = 0.3, max_speed_m_s: float = 5.0,
                  climb_speed_m_s: float = 1.0, battery_start_pct: float = 100.0,
                  battery_drain_pct_s: float = 0.05, offboard_loss_s: float = 1.0,
-                 faults: FakeFaults | None = None) -> None:
+                 faults: FakeFaults | None = None, guided_takeoff: bool = False) -> None:
         self.odour_fn, self.wind_fn = odour_fn, wind_fn
         self.dt_s = dt_s
         self.t_s = 0.0
@@ -68,6 +68,9 @@ class FakeVehicle(Vehicle):
         self.offboard_loss_s = offboard_loss_s
         self.faults = faults or FakeFaults()
         self.takeoff_alt: float | None = None
+        # ArduPilot style: arm in GUIDED (OFFBOARD) and climb in it, no take-off mode.
+        self.guided_takeoff = guided_takeoff
+        self._guided_climb = False
         self.odour: float | None = None
         self.odour_t: float | None = None
         self.odour_hist: list[tuple[float, float]] = []
@@ -102,7 +105,11 @@ class FakeVehicle(Vehicle):
         dt = self.dt_s
         if self.armed:
             self.battery = max(0.0, self.battery - self.drain * dt)
-        if self.mode is Mode.OFFBOARD and self.armed:
+        if self.mode is Mode.OFFBOARD and self.armed and self._guided_climb:
+            err = -self.takeoff_alt - self.pos[2]
+            target = [0.0, 0.0, max(-self.climb, min(self.climb, 2 * err))]
+            self._guided_climb = abs(err) >= 0.05
+        elif self.mode is Mode.OFFBOARD and self.armed:
             target = list(self.cmd)
             h = math.hypot(target[0], target[1])
             if h > self.max_speed:
@@ -199,13 +206,20 @@ class FakeVehicle(Vehicle):
         if self.t_s < self.faults.not_ready_until_s:
             raise CommandRejected("arm", "TEMPORARILY_REJECTED")
         self.armed = True
+        if self.guided_takeoff:
+            self.mode = Mode.OFFBOARD
 
     def takeoff(self, altitude_m: float) -> None:
         self._cmd("takeoff")
         if not self.armed:
             raise CommandRejected("takeoff", "DENIED")
         self.takeoff_alt = altitude_m
-        self.mode = Mode.TAKEOFF
+        if self.guided_takeoff:
+            if self.mode is not Mode.OFFBOARD:
+                raise CommandRejected("takeoff", "DENIED")
+            self._guided_climb = True
+        else:
+            self.mode = Mode.TAKEOFF
 
     def start_offboard(self) -> None:
         self._cmd("start_offboard")
