@@ -840,7 +840,9 @@ class MissionRunner:
         t_end = self.tel.t_s if self.tel else 0.0
         self.event(f"END {ended.outcome}: {ended.reason}")
         action = ended.action
-        if self._stop and ended.outcome != "interrupted":
+        # Ctrl-C during the end: hold instead of the end action, but never where the end
+        # is hands-off (someone else has the vehicle, or the link is gone).
+        if self._stop and ended.outcome != "interrupted" and action is not None:
             action = Action.HOLD
         done: str | None = None
         try:

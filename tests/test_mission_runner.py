@@ -301,3 +301,14 @@ def test_guided_takeoff_flies_and_takeover_during_it_is_hands_off():
     assert out.outcome == "mode_changed", events[-3:]
     assert v.mode is Mode.HOLD and v.armed and not v.streaming
     assert not [c for c in v.commands if c[0] >= 2.0]
+
+
+def test_ctrl_c_racing_a_takeover_does_not_grab_control():
+    # Ctrl-C arrives just as the RC pilot takes over: the hands-off end stays hands off
+    # (stop() turns an end action into a hold, but must not invent one).
+    m = mission()
+    v = FakeVehicle(ConePlume(), wind_const, faults=FakeFaults(mode_takeover=(8.0, Mode.MANUAL)))
+    r = MissionRunner(m, v, on_event=lambda t, s: r.stop() if s.startswith("END mode_changed") else None)
+    out = r.run()
+    assert out.outcome == "mode_changed" and out.action is None
+    assert v.mode is Mode.MANUAL and not [c for c in v.commands if c[0] >= 8.0]
