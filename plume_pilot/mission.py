@@ -820,8 +820,19 @@ class MissionRunner:
                 break
         return action.value
 
+    def _hold_after_error(self) -> None:
+        try:
+            if self._in_control:
+                self._in_control = False
+                self.v.hold()
+            else:
+                self.v.stop_commanding()
+        except Exception:
+            self.v.stop_commanding()
+
     def run(self) -> Outcome:
-        """The whole mission. Never raises for vehicle behaviour; returns the outcome."""
+        """The whole mission. Never raises for vehicle behaviour; returns the outcome. Any
+        other error is re-raised after holding (if in offboard control)."""
         ended: MissionEnd
         try:
             self.preflight()
@@ -837,6 +848,11 @@ class MissionRunner:
             ended = MissionEnd("command_rejected", str(e), None)
         except VehicleError as e:
             ended = MissionEnd("vehicle_error", str(e), None)
+        except Exception:
+            # A bug or a local failure (log disk full, a broken status stream): not hidden,
+            # but never leave the vehicle in offboard flying the last setpoint.
+            self._hold_after_error()
+            raise
         t_end = self.tel.t_s if self.tel else 0.0
         self.event(f"END {ended.outcome}: {ended.reason}")
         action = ended.action

@@ -312,3 +312,16 @@ def test_ctrl_c_racing_a_takeover_does_not_grab_control():
     out = r.run()
     assert out.outcome == "mode_changed" and out.action is None
     assert v.mode is Mode.MANUAL and not [c for c in v.commands if c[0] >= 8.0]
+
+
+def test_unexpected_error_in_flight_holds_before_raising():
+    # A local failure mid-search (here the log disk filling up): the error is not hidden,
+    # but the vehicle is not left in offboard flying the last setpoint.
+    def on_sample(s):
+        if s.t_s >= 8.0:
+            raise OSError(28, "No space left on device")
+    v = FakeVehicle(ConePlume(), wind_const)
+    r = MissionRunner(mission(), v, on_sample=on_sample, on_event=lambda t, s: None)
+    with pytest.raises(OSError):
+        r.run()
+    assert v.mode is Mode.HOLD and not v.streaming and v.armed
