@@ -45,6 +45,8 @@ class MiniAutopilot:
         self.wind_x, self.wind_y = 1.5, -0.5        # PX4 WIND_COV
         self.wind_from_deg, self.wind_speed = 90.0, 2.0  # ArduPilot WIND
         self.odour = 0.25
+        self.wind_on = True
+        self.wind_epoch_stamp = False  # WIND_COV time_usec as UNIX time (MAVLink allows it)
         self._stop = threading.Event()
         self._t0 = time.monotonic()
         self._th = threading.Thread(target=self._loop, daemon=True)
@@ -80,9 +82,10 @@ class MiniAutopilot:
                 m.extended_sys_state_send(0, 2 if self.armed else 1)
                 m.sys_status_send(0, 0, 0, 0, 12000, 0, 87, 0, 0, 0, 0, 0, 0)
                 nxt["pos"] = t + 0.05
-            if t >= nxt["wind"]:
+            if t >= nxt["wind"] and self.wind_on:
                 if px4:
-                    m.wind_cov_send(int(t * 1e6), self.wind_x, self.wind_y, 0, 0, 0, 0, 0, 0)
+                    stamp = time.time() if self.wind_epoch_stamp else t
+                    m.wind_cov_send(int(stamp * 1e6), self.wind_x, self.wind_y, 0, 0, 0, 0, 0, 0)
                 else:
                     m.wind_send(self.wind_from_deg, self.wind_speed, 0)
                 nxt["wind"] = t + 0.2
@@ -263,3 +266,18 @@ def test_wait_until_blocks_on_a_silent_link(link):
     v.wait_until(v.clock.t_s + 100.0, timeout_s=1.0)
     # The lower bound cannot be flaky: returning earlier means it did not wait at all.
     assert (time.monotonic() - w0) * ratio >= 0.9
+
+
+def test_wind_goes_stale_whatever_the_wind_cov_stamp(link):
+    """WIND_COV.time_usec may be UNIX time (the MAVLink spec allows either): a wind estimate
+    that stopped arriving must still age, or the pilot would fly on it blind."""
+    v, ap, _ = link
+    ap.wind_epoch_stamp = True
+    t0 = v.telemetry().t_s
+    assert wait_for(lambda: v.telemetry().t_s > t0 + 0.5)
+    assert v.telemetry().wind_valid(stale_s=1.0)
+    ap.wind_on = False
+    t1 = v.telemetry().t_s
+    assert wait_for(lambda: v.telemetry().t_s > t1 + 3.0)
+    tel = v.telemetry()
+    assert tel.wind_age_s > 2.0 and not tel.wind_valid(stale_s=2.0)

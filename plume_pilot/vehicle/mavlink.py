@@ -365,7 +365,11 @@ class MavlinkVehicle(Vehicle):
         elif typ == "WIND_COV":
             # PX4: wind_x/wind_y are the north/east air velocity (where it blows TO).
             self._wind = (float(msg.wind_x), float(msg.wind_y))
-            self._wind_t = msg.time_usec / 1e6 if msg.time_usec else vt
+            # time_usec may be boot or UNIX time (MAVLink allows both): trust it only as a
+            # boot time (not ahead of the vehicle clock), else stamp on receipt, so that an
+            # estimate that stops arriving always ages.
+            t = msg.time_usec / 1e6
+            self._wind_t = t if 0 < t <= vt + 1.0 else vt
         elif typ == "WIND":
             self._wind = wind_from_ardupilot(msg.direction, msg.speed)
             self._wind_t = vt
