@@ -47,6 +47,7 @@ class MiniAutopilot:
         self.odour = 0.25
         self.wind_on = True
         self.wind_epoch_stamp = False  # WIND_COV time_usec as UNIX time (MAVLink allows it)
+        self.gcs_ack_first = False     # first acknowledge a ground station's command (sysid 255)
         self._stop = threading.Event()
         self._t0 = time.monotonic()
         self._th = threading.Thread(target=self._loop, daemon=True)
@@ -124,7 +125,10 @@ class MiniAutopilot:
                 pass
             else:
                 res = ml.MAV_RESULT_UNSUPPORTED
-            self.conn.mav.command_ack_send(msg.command, res)
+            if self.gcs_ack_first:
+                self.conn.mav.command_ack_send(msg.command, ml.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
+            self.conn.mav.command_ack_send(msg.command, res, 0, 0, msg.get_srcSystem(),
+                                           msg.get_srcComponent())
 
 
 def wait_for(cond, timeout_s: float = 10.0) -> bool:
@@ -281,3 +285,13 @@ def test_wind_goes_stale_whatever_the_wind_cov_stamp(link):
     assert wait_for(lambda: v.telemetry().t_s > t1 + 3.0)
     tel = v.telemetry()
     assert tel.wind_age_s > 2.0 and not tel.wind_valid(stale_s=2.0)
+
+
+def test_ack_for_another_system_is_not_ours(link):
+    """On a shared link the autopilot also acknowledges a ground station's commands; an
+    ACCEPTED meant for the GCS must not pass for the answer to ours."""
+    v, ap, _ = link
+    ap.gcs_ack_first = True
+    with pytest.raises(CommandRejected) as e:
+        v._command("bogus", 31999)
+    assert e.value.result == "UNSUPPORTED"

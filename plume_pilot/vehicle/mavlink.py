@@ -388,7 +388,10 @@ class MavlinkVehicle(Vehicle):
             if msg.tc1 == 0:  # a request: answer with our clock, echoing theirs (standard)
                 self._send(self.conn.mav.timesync_send, time.monotonic_ns(), msg.ts1)
         elif typ == "COMMAND_ACK":
-            self._acks[msg.command] = (msg.result, mono)
+            # On a shared link the autopilot also answers a ground station: only acks
+            # addressed to us (0 = unaddressed, MAVLink 1 or an old autopilot) count.
+            if getattr(msg, "target_system", 0) in (0, self.source_system):
+                self._acks[msg.command] = (msg.result, mono)
         elif typ == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
             self.statustext.append((vt, text.rstrip("\x00")))
