@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from plume_pilot.mission import (
+    EXIT_CODES,
     Action,
     Arrival,
     Geofence,
@@ -325,3 +326,48 @@ def test_unexpected_error_in_flight_holds_before_raising():
     with pytest.raises(OSError):
         r.run()
     assert v.mode is Mode.HOLD and not v.streaming and v.armed
+
+
+def _example_script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
+    spec = importlib.util.spec_from_file_location("example_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_example_script_runner_and_bad_input(tmp_path, capsys):
+    mod = _example_script()
+    # The scripted runner is the stock one (outcome, end action, exit code) plus the sweep.
+    v = FakeVehicle(ConePlume(), wind_const, start_ned_m=(0.0, 8.0, 0.0))
+    events = []
+    r = mod.SweepFirstRunner(mission(max_mission_time_s=60), v, on_event=lambda t, s: events.append(s))
+    out = r.run()
+    assert any("handing over" in e for e in events)
+    assert r.navigator.counters()["detections"][0] >= 1  # the navigator searched after the sweep
+    assert out.exit_code == EXIT_CODES[out.outcome] and out.action == "land" and not v.armed
+    # A bad mission file: exit 2 naming the file and key, no traceback, nothing connected.
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("strategy:\n  ground_sped_m_s: 1.0\n")
+    assert mod.main(["--mission", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "strategy.ground_sped_m_s" in err and "Traceback" not in err
+    assert mod.main(["--connect", "carrier-pigeon://coop:1"]) == 2
+
+
+def test_example_sweep_ignores_a_stale_reading():
+    # The odour sensor reads high once, then falls silent: a stale reading is no detection.
+    mod = _example_script()
+    once = lambda t, p: 10.0 if t < 0.2 else None  # noqa: E731
+    v = FakeVehicle(once, wind_const)
+    r = MissionRunner(mission(max_mission_time_s=40), v, on_event=lambda t, s: None)
+    r.preflight()
+    r.take_off()
+    from plume_pilot.mission import MissionEnd
+
+    with pytest.raises(MissionEnd) as end:
+        mod.sweep_until_odour(r, WideCastConfig(leg_s=4.0, max_s=10.0, then="land"))
+    assert end.value.outcome == "plume_lost"
