@@ -635,6 +635,8 @@ class MissionRunner:
             raise MissionEnd("geofence", f"vehicle is outside the geofence ({r:.1f} m from centre); "
                              "not taking off", None)
         while True:
+            if self._stop:  # never arm after a stop request
+                raise MissionEnd("interrupted", "stop requested before take-off", None)
             try:
                 self.v.arm()
                 break
@@ -658,6 +660,8 @@ class MissionRunner:
         self.phase = MissionPhase.TAKEOFF
         tel = self.v.telemetry()
         self.t_takeoff_s = tel.t_s
+        if self._stop:  # armed on the ground: the autopilot disarms it by itself
+            raise MissionEnd("interrupted", "stop requested before take-off", None)
         try:
             self.v.takeoff(m.takeoff_altitude_m)
         except CommandRejected as e:

@@ -371,3 +371,13 @@ def test_example_sweep_ignores_a_stale_reading():
     with pytest.raises(MissionEnd) as end:
         mod.sweep_until_odour(r, WideCastConfig(leg_s=4.0, max_s=10.0, then="land"))
     assert end.value.outcome == "plume_lost"
+
+
+def test_stop_before_take_off_never_arms():
+    # Ctrl-C before the flight got going (e.g. while connecting): do not arm or take off.
+    v = FakeVehicle(ConePlume(), wind_const, faults=FakeFaults(not_ready_until_s=0.0))
+    r = MissionRunner(mission(), v, on_event=lambda t, s: None)
+    r.stop()
+    out = r.run()
+    assert out.outcome == "interrupted" and out.exit_code == 130
+    assert not v.commands and not v.armed
