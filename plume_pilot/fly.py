@@ -202,7 +202,12 @@ def run_fly(args: argparse.Namespace) -> int:
         print(f"plume-pilot fly: error: {e}", file=sys.stderr)
         return 2
     log_dir = Path(args.log) if args.log else default_log_dir()
-    log_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        print(f"plume-pilot fly: error: --log {log_dir}: cannot create the directory "
+              f"({e.strerror or e})", file=sys.stderr)
+        return 2
     vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog")
     stop = threading.Event()
     flying = threading.Event()

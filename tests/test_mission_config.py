@@ -73,3 +73,18 @@ def test_connect_timeout_exit_3(tmp_path, capsys):
                "--timeout", "0.5"])
     assert rc == 3
     assert "no autopilot heartbeat" in capsys.readouterr().err
+
+
+def test_bad_port_and_unusable_log_dir_are_bad_input(tmp_path, capsys):
+    # A connection string that cannot be a socket address is a usage error (2), not a link
+    # failure (3); so is a --log path that cannot be a directory. Neither a traceback.
+    assert main(["fly", "--connect", "udpin:0.0.0.0:14540x"]) == 2
+    err = capsys.readouterr().err
+    assert "14540x" in err and "Traceback" not in err
+    assert main(["fly", "--connect", "udp://:99999"]) == 2
+    assert "99999" in capsys.readouterr().err
+    f = tmp_path / "a-file"
+    f.write_text("")
+    assert main(["fly", "--log", str(f / "logs"), "--timeout", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert str(f / "logs") in err and "Traceback" not in err

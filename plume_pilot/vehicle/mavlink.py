@@ -98,19 +98,22 @@ def normalize_url(url: str) -> str:
     """Accept pymavlink (``udpin:0.0.0.0:14540``) and MAVSDK (``udpin://0.0.0.0:14540``,
     ``udp://:14540``, ``serial:///dev/ttyUSB0:57600``) connection strings; return pymavlink's."""
     u = url.strip()
-    if "://" not in u:
-        return u
-    scheme, rest = u.split("://", 1)
-    scheme = scheme.lower()
-    if scheme == "udp":  # MAVSDK: udp://[host]:port listens
+    if "://" in u:
+        scheme, rest = u.split("://", 1)
+        scheme = scheme.lower()
+        if scheme == "serial":
+            return rest  # /dev/ttyUSB0:57600: device and baud are split in open()
+        if scheme not in ("udp", "udpin", "udpout", "tcp", "tcpin"):
+            raise ValueError(f"unsupported connection string {url!r}")
         host, _, port = rest.rpartition(":")
-        return f"udpin:{host or '0.0.0.0'}:{port}"
-    if scheme in ("udpin", "udpout", "tcp", "tcpin"):
-        host, _, port = rest.rpartition(":")
-        return f"{scheme}:{host or '0.0.0.0'}:{port}"
-    if scheme == "serial":
-        return rest  # /dev/ttyUSB0:57600 -> pymavlink parses "device:baud"? handled in connect
-    raise ValueError(f"unsupported connection string {url!r}")
+        # MAVSDK's udp://[host]:port listens.
+        u = f"{'udpin' if scheme == 'udp' else scheme}:{host or '0.0.0.0'}:{port}"
+    scheme, _, rest = u.partition(":")
+    if scheme.lower() in ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin"):
+        port = rest.rpartition(":")[2]
+        if not (port.isdigit() and int(port) <= 65535):
+            raise ValueError(f"connection string {url!r}: port must be a number 0-65535, got {port!r}")
+    return u
 
 
 class _Clock:
