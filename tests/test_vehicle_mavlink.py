@@ -295,3 +295,31 @@ def test_ack_for_another_system_is_not_ours(link):
     with pytest.raises(CommandRejected) as e:
         v._command("bogus", 31999)
     assert e.value.result == "UNSUPPORTED"
+
+
+def test_serial_link(tmp_path):
+    """A companion computer's usual link to the flight controller is a UART: the serial
+    form (a pseudo-terminal here) must open and carry MAVLink both ways."""
+    import select
+
+    master, slave = os.openpty()
+    v = MavlinkVehicle(f"serial://{os.ttyname(slave)}:921600")
+    ap = ml.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        v.open()
+        hb = ap.heartbeat_encode(ml.MAV_TYPE_QUADROTOR, ml.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                 ml.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, ml.MAV_STATE_STANDBY)
+        assert wait_for(lambda: os.write(master, hb.pack(ap)) and v.telemetry().heartbeat_age_s is not None)
+        assert v.autopilot is Autopilot.ARDUPILOT and v.telemetry().mode is Mode.OFFBOARD
+        v._send_heartbeat()
+        parser, got = ml.MAVLink(None), []
+        end = time.monotonic() + 5.0
+        while not got and time.monotonic() < end:
+            if select.select([master], [], [], 0.1)[0]:
+                got = [m for m in (parser.parse_buffer(os.read(master, 1024)) or [])
+                       if m.get_type() == "HEARTBEAT"]
+        assert got and got[0].type == ml.MAV_TYPE_ONBOARD_CONTROLLER
+    finally:
+        v.close()
+        os.close(master)
+        os.close(slave)
