@@ -301,6 +301,22 @@ def test_px4_takeoff_altitude_is_amsl():
     assert -h.ap.pos[2] == pytest.approx(4.0, abs=0.1)
 
 
+def test_takeoff_in_the_air_never_descends():
+    # PX4: a take-off below the current altitude holds altitude ("Already higher than
+    # takeoff altitude (not descending)"); ArduPilot Copter refuses a take-off once flying.
+    h = Harness()
+    h.arm_and_takeoff(alt_m=5.0)
+    assert h.command(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN,
+                     h.ap.scenario.home.alt_m + 2.0) == ACC
+    h.run(5.0)
+    assert -h.ap.pos[2] == pytest.approx(5.0, abs=0.15) and h.ap.mode == "AUTO.LOITER"
+    a = Harness(flavour="ardupilot")
+    a.arm_and_takeoff(alt_m=5.0)
+    assert a.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0) == mavlink.MAV_RESULT_FAILED
+    a.run(5.0)
+    assert -a.ap.pos[2] == pytest.approx(5.0, abs=0.15) and a.ap.mode == "GUIDED"
+
+
 def test_rtl_returns_home_and_lands():
     for flavour in ("px4", "ardupilot"):
         h = Harness(flavour=flavour)

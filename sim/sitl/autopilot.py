@@ -399,6 +399,10 @@ class Autopilot:
 
     def _start_takeoff(self, alt_m: float) -> None:
         self.takeoff_target_d = self.home_ned[2] - alt_m
+        if self.px4 and self.takeoff_target_d > self.pos[2]:
+            # PX4 navigator: "Already higher than takeoff altitude (not descending)".
+            self.takeoff_target_d = self.pos[2]
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, "Already higher than takeoff altitude")
         self.takeoff_ne = (self.pos[0], self.pos[1])
         if self.px4:
             self._set_mode("AUTO.TAKEOFF", "takeoff")
@@ -536,6 +540,10 @@ class Autopilot:
                 self._statustext(mavlink.MAV_SEVERITY_WARNING, "Takeoff needs GUIDED")
                 return FAILED
             if not self.armed:
+                return FAILED
+            if self.in_air:
+                # Copter Mode::do_user_takeoff: "can't takeoff again!" once off the ground.
+                self._statustext(mavlink.MAV_SEVERITY_WARNING, "Takeoff refused: already flying")
                 return FAILED
             rel = self.params["PILOT_TKOFF_ALT"] / 100.0 if (math.isnan(alt) or alt == 0) else alt
         if not (0.3 <= rel <= 120.0):  # also refuses +-inf
