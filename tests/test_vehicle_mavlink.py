@@ -48,6 +48,9 @@ class MiniAutopilot:
         self.wind_on = True
         self.wind_epoch_stamp = False  # WIND_COV time_usec as UNIX time (MAVLink allows it)
         self.gcs_ack_first = False     # first acknowledge a ground station's command (sysid 255)
+        # Message ids not streamed until SET_MESSAGE_INTERVAL asks (ArduPilot with SRx_ = 0).
+        self.quiet: set[int] = set()
+        self.intervals: dict[int, float] = {}
         self._stop = threading.Event()
         self._t0 = time.monotonic()
         self._th = threading.Thread(target=self._loop, daemon=True)
@@ -79,7 +82,8 @@ class MiniAutopilot:
                                  self.custom_mode, ml.MAV_STATE_ACTIVE)
                 nxt["hb"] = t + 1.0
             if t >= nxt["pos"]:
-                m.local_position_ned_send(ms, 1.0, 2.0, -3.0, 0.1, 0.0, 0.0)
+                if ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED not in self.quiet - set(self.intervals):
+                    m.local_position_ned_send(ms, 1.0, 2.0, -3.0, 0.1, 0.0, 0.0)
                 m.extended_sys_state_send(0, 2 if self.armed else 1)
                 m.sys_status_send(0, 0, 0, 0, 12000, 0, 87, 0, 0, 0, 0, 0, 0)
                 nxt["pos"] = t + 0.05
@@ -122,7 +126,7 @@ class MiniAutopilot:
             elif msg.command == ml.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = msg.param1 == 1
             elif msg.command == ml.MAV_CMD_SET_MESSAGE_INTERVAL:
-                pass
+                self.intervals[int(msg.param1)] = msg.param2
             else:
                 res = ml.MAV_RESULT_UNSUPPORTED
             if self.gcs_ack_first:
@@ -323,3 +327,20 @@ def test_serial_link(tmp_path):
         v.close()
         os.close(master)
         os.close(slave)
+
+
+def test_connect_requests_streams_the_autopilot_does_not_send(tmp_path):
+    """ArduPilot sends nothing on a port whose SRx_ stream rates are 0: connect must ask for
+    the position it needs, and leave the rates of streams already flowing alone."""
+    v = MavlinkVehicle("udpin:127.0.0.1:0")
+    ap = MiniAutopilot(v.open(), "ardupilot")
+    ap.quiet = {ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED}
+    ap.start()
+    try:
+        v.connect(timeout_s=10)
+        assert wait_for(lambda: v.telemetry().position_ned_m is not None)
+        assert ap.intervals[ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED] == pytest.approx(1e6 / 20)
+        assert ml.MAVLINK_MSG_ID_EXTENDED_SYS_STATE not in ap.intervals  # already streaming
+    finally:
+        v.close()
+        ap.stop()

@@ -192,6 +192,7 @@ class MavlinkVehicle(Vehicle):
         self._rel_alt_m: float | None = None
         self._sensors_ok = True
         self._acks: dict[int, tuple[int, float]] = {}
+        self._seen: set[str] = set()          # message types received from the autopilot
         self.statustext: deque[tuple[float, str]] = deque(maxlen=200)
         # Setpoint stream.
         self._streaming = False
@@ -251,11 +252,21 @@ class MavlinkVehicle(Vehicle):
                 if self._hb_mono is None and not self.url.startswith("udpin"):
                     self._send_heartbeat()
             # Wait briefly for vehicle time, a position, and a measured vehicle/wall time
-            # ratio (the stream's cadence depends on it).
-            t_wait = time.monotonic() + min(timeout_s, 5.0)
+            # ratio (the stream's cadence depends on it). Streams still missing after a
+            # moment are requested: ArduPilot sends nothing on a port whose SRx_ rates are
+            # 0, which is common for a companion's serial port. Streams already flowing
+            # are left at the autopilot's rates.
+            w0 = time.monotonic()
+            t_wait, t_ask = w0 + min(timeout_s, 5.0), w0 + min(timeout_s, 5.0) / 4
+            asked = False
             while (self.clock.t_s is None or self._pos is None or not self.clock.measured) \
                     and time.monotonic() < t_wait:
+                if not asked and time.monotonic() >= t_ask:
+                    asked = True
+                    self._request_missing_streams()
                 self._cond.wait(0.02)
+            if not asked:
+                self._request_missing_streams()
         self._request_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
         tx = threading.Thread(target=self._stream_loop, name="setpoint-stream", daemon=True)
         tx.start()
@@ -352,6 +363,7 @@ class MavlinkVehicle(Vehicle):
         if src != self.target_system:
             return
         self._last_rx_mono = mono
+        self._seen.add(typ)
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None and typ != "SET_POSITION_TARGET_LOCAL_NED":
             self.clock.update(tb / 1000.0, mono)
@@ -533,6 +545,13 @@ class MavlinkVehicle(Vehicle):
         if self.telemetry().link_ok:
             raise CommandRejected(name, "TIMEOUT")
         raise LinkLost(f"{name}: no acknowledgement, link lost")
+
+    def _request_missing_streams(self) -> None:
+        wind = "WIND_COV" if self.autopilot is Autopilot.PX4 else "WIND"
+        for name, rate_hz in (("LOCAL_POSITION_NED", 20.0), ("EXTENDED_SYS_STATE", 2.0),
+                              ("SYS_STATUS", 2.0), ("GLOBAL_POSITION_INT", 5.0), (wind, 5.0)):
+            if name not in self._seen:
+                self._request_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), rate_hz)
 
     def _request_interval(self, msg_id: int, rate_hz: float) -> None:
         self._send(self.conn.mav.command_long_send, self.target_system, self.target_component,
