@@ -94,6 +94,9 @@ def run_sitl(args: argparse.Namespace) -> int:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print(f"plume-pilot sitl: error: --duration must be > 0, got {args.duration}", file=sys.stderr)
         return 2
+    if args.seed < 0:  # numpy's SeedSequence takes non-negative integers only
+        print(f"plume-pilot sitl: error: --seed must be >= 0, got {args.seed}", file=sys.stderr)
+        return 2
     if not 10 <= args.lockstep_lead_ms <= 10_000:
         print(f"plume-pilot sitl: error: --lockstep-lead-ms must be in [10, 10000], got "
               f"{args.lockstep_lead_ms}", file=sys.stderr)

@@ -259,6 +259,7 @@ def test_bad_scenario_exits_2_naming_file_and_key(tmp_path, yaml_text, needle):
     (["--speed", "0"], "--speed"),
     (["--scenario", "/nonexistent/x.yaml"], "/nonexistent/x.yaml"),
     (["--truth", "/nonexistent/dir/t.jsonl"], "--truth"),
+    (["--seed", "-5"], "--seed"),
 ])
 def test_bad_arguments_exit_2_without_traceback(args, needle):
     p = subprocess.run(sitl_cmd(*args, "--duration", "1"), cwd=REPO, capture_output=True, text=True,
