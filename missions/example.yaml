@@ -35,6 +35,7 @@ battery: {low_pct: 25.0, action: rtl}
 failsafes:
   odour_stale_s: 1.0             # older odour -> no detection (warned once)
   wind_stale_s: 2.0              # older / implausible wind -> hover in place
+  position_stale_s: 1.0          # older position (estimator lost it) -> hold, exit 3
   max_wind_m_s: 20.0
   link_timeout_s: 3.0            # no heartbeat this long -> stop commanding
   link_restore_wait_s: 60.0      # then give up (exit 3)

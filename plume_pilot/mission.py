@@ -12,8 +12,9 @@ The runner's parts are public so a mission can be scripted in Python
 
 Failsafes (see :class:`Failsafes`): link lost -> stop commanding, wait, then resume or end
 as configured; odour stale -> treated as no detection, warned once; wind missing/invalid
--> hover in place (never fly blind); command rejected or the mode changed by someone else
--> stop commanding and hand over (never fight); stop() (Ctrl-C) -> hold, then end.
+-> hover in place (never fly blind); position stale -> hold; command rejected or the mode
+changed by someone else -> stop commanding and hand over (never fight); stop() (Ctrl-C) ->
+hold, then end.
 """
 
 from __future__ import annotations
@@ -221,6 +222,8 @@ class Failsafes:
 
     odour_stale_s: float = 1.0
     wind_stale_s: float = 2.0
+    # An older position (the estimator lost it) -> hold: the geofence needs a live one.
+    position_stale_s: float = 1.0
     max_wind_m_s: float = 20.0
     link_timeout_s: float = 3.0
     # How long to wait for a lost link to come back before giving up (exit 3).
@@ -231,7 +234,7 @@ class Failsafes:
     land_timeout_s: float = 60.0
 
     def __post_init__(self) -> None:
-        for n in ("odour_stale_s", "wind_stale_s", "max_wind_m_s", "link_timeout_s",
+        for n in ("odour_stale_s", "wind_stale_s", "position_stale_s", "max_wind_m_s", "link_timeout_s",
                   "link_restore_wait_s", "arm_timeout_s", "takeoff_timeout_s", "land_timeout_s"):
             _pos(n, getattr(self, n))
 
@@ -706,8 +709,17 @@ class MissionRunner:
         """One navigator step in flight: wait, then check control, battery, fence, time."""
         tel = self.step_wait(tel.t_s + self.dt_s)
         self._check_control(tel)
+        self._check_position(tel)
         self._check_rules(tel)
         return tel
+
+    def _check_position(self, tel: Telemetry) -> None:
+        # Commanding on a stale position would clamp to the geofence from where the vehicle
+        # was, not where it is.
+        age = None if tel.position_t_s is None else tel.t_s - tel.position_t_s
+        if tel.position_ned_m is None or (age is not None and age > self.m.failsafes.position_stale_s):
+            self.failsafes.append("position_stale")
+            raise MissionEnd("vehicle_error", f"position estimate lost ({age or 0:.1f}s old)", Action.HOLD)
 
     def transit(self) -> Telemetry:
         tr, tel = self.m.transit, self.v.telemetry()

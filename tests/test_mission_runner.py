@@ -155,8 +155,8 @@ def test_mode_takeover_stops_commanding():
     assert out.outcome == "mode_changed" and out.exit_code == 1
     assert v.mode is Mode.MANUAL, "the pilot fought the takeover"
     assert not v.streaming
-    assert all(t <= 8.0 + 0.1 for t, name in v.commands if name != "start_offboard") or \
-        not [c for c in v.commands if c[0] > 8.0]
+    # Nothing at all was commanded after the takeover (re-entering offboard included).
+    assert not [c for c in v.commands if c[0] >= 8.0]
     assert not [sp for sp in v.setpoints if sp[0] > 8.0 + 1e-6]
 
 
@@ -381,3 +381,13 @@ def test_stop_before_take_off_never_arms():
     out = r.run()
     assert out.outcome == "interrupted" and out.exit_code == 130
     assert not v.commands and not v.armed
+
+
+def test_stale_position_holds_instead_of_flying_on_it():
+    # The position estimate stops updating mid-search: the geofence clamp would work from
+    # a stale position, so the pilot hands over to the autopilot (hold) instead.
+    out, v, r, events, samples = fly(mission(), faults=FakeFaults(position_lost_after_s=8.0))
+    assert out.outcome == "vehicle_error" and out.exit_code == 3 and "position" in out.reason
+    assert "position_stale" in out.failsafes and out.action == "hold"
+    assert v.mode is Mode.HOLD and not v.streaming
+    assert not [sp for sp in v.setpoints if sp[0] > 9.5]

@@ -37,6 +37,8 @@ class FakeFaults:
     # (start_s, duration_s): nothing arrives, commands fail.
     link_drop: tuple[float, float] | None = None
     not_ready_until_s: float = 1.0
+    # From this vehicle time no new position arrives (estimator lost it).
+    position_lost_after_s: float | None = None
 
 
 class FakeVehicle(Vehicle):
@@ -82,6 +84,7 @@ class FakeVehicle(Vehicle):
         self.events: list[tuple[float, str]] = []
         self._stream_stop_t: float | None = None
         self._took_over = False
+        self._frozen: tuple[tuple[float, float, float], tuple[float, float, float], float] | None = None
         self.connected = False
 
     # --- helpers
@@ -155,6 +158,9 @@ class FakeVehicle(Vehicle):
             self.streaming = False
             self.events.append((self.t_s, f"mode_takeover {tk[1].value}"))
         pos = (self.pos[0], self.pos[1], self.pos[2])
+        lost = self.faults.position_lost_after_s
+        if lost is not None and self.t_s >= lost and self._frozen is None:
+            self._frozen = (pos, (self.vel[0], self.vel[1], self.vel[2]), self.t_s)
         c = self.odour_fn(self.t_s, pos)
         if c is not None:
             self.odour, self.odour_t = c, self.t_s
@@ -173,15 +179,17 @@ class FakeVehicle(Vehicle):
     def telemetry(self) -> Telemetry:
         now = self.last_seen_t
         hb_age = self.t_s - self.last_seen_t
+        pos, vel, pos_t = (self._frozen if self._frozen is not None else
+                           ((self.pos[0], self.pos[1], self.pos[2]), (self.vel[0], self.vel[1], self.vel[2]),
+                            now))
         return Telemetry(
-            t_s=now, position_ned_m=(self.pos[0], self.pos[1], self.pos[2]),
-            velocity_ned_m_s=(self.vel[0], self.vel[1], self.vel[2]), armed=self.armed,
+            t_s=now, position_ned_m=pos, velocity_ned_m_s=vel, armed=self.armed,
             mode=self.mode, mode_name=self.mode.value, landed=self._landed(),
             battery_pct=self.battery, wind_ned_m_s=self.wind,
             wind_age_s=None if self.wind_t is None else now - self.wind_t,
             odour=self.odour, odour_age_s=None if self.odour_t is None else now - self.odour_t,
             heartbeat_age_s=hb_age, link_ok=not self._link_down(),
-            ready_to_arm=self.t_s >= self.faults.not_ready_until_s, position_t_s=now,
+            ready_to_arm=self.t_s >= self.faults.not_ready_until_s, position_t_s=pos_t,
         )
 
     def odour_peak_since(self, t_s: float) -> float | None:
