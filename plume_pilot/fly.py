@@ -219,8 +219,12 @@ def run_fly(args: argparse.Namespace) -> int:
             stop.set()
         else:
             raise KeyboardInterrupt
-    prev = signal.getsignal(signal.SIGINT)
-    signal.signal(signal.SIGINT, on_sigint)
+    # SIGTERM (systemd / docker stopping the service) as Ctrl-C: hold, not a silent death
+    # that leaves the autopilot in offboard waiting for its setpoint-loss failsafe.
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    prev = {s: signal.getsignal(s) for s in sigs}
+    for s in sigs:
+        signal.signal(s, on_sigint)
     try:
         res = fly_mission(mission, vehicle, log_dir, quiet=args.quiet, stop_event=stop,
                           connect_timeout_s=args.timeout, on_connected=flying.set)
@@ -228,7 +232,8 @@ def run_fly(args: argparse.Namespace) -> int:
         print(f"plume-pilot fly: {e}", file=sys.stderr)
         return 3
     finally:
-        signal.signal(signal.SIGINT, prev)
+        for s in sigs:
+            signal.signal(s, prev[s])
     o = res.outcome
     print(f"outcome: {o.outcome} ({o.reason}); end action {o.action}; logs in {log_dir}")
     return o.exit_code

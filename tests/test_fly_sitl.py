@@ -241,9 +241,10 @@ def test_stop_in_process_holds(tmp_path):
     assert final["armed"] and not final["failsafes"]
 
 
-def test_ctrl_c_cli(tmp_path):
-    """``plume-pilot fly`` as a subprocess, SIGINT once it flies offboard: hold, exit 130,
-    logs written."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_cli(tmp_path, sig):
+    """``plume-pilot fly`` as a subprocess, SIGINT (Ctrl-C) or SIGTERM (a service manager)
+    once it flies offboard: hold, exit 130, logs written."""
     sp, mp = write_files(tmp_path)
     sock_probe = MavlinkVehicle("udpin:127.0.0.1:0")
     port = sock_probe.open()
@@ -262,7 +263,7 @@ def test_ctrl_c_cli(tmp_path):
                 lines.append(line)
                 if "offboard control" in line:
                     break
-            fly_p.send_signal(signal.SIGINT)
+            fly_p.send_signal(sig)
             out, err = fly_p.communicate(timeout=60)
     finally:
         if fly_p.poll() is None:
