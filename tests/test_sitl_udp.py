@@ -260,6 +260,7 @@ def test_bad_scenario_exits_2_naming_file_and_key(tmp_path, yaml_text, needle):
     (["--scenario", "/nonexistent/x.yaml"], "/nonexistent/x.yaml"),
     (["--truth", "/nonexistent/dir/t.jsonl"], "--truth"),
     (["--seed", "-5"], "--seed"),
+    (["--mavlink", "udpin:192.0.2.1:14550"], "udpin:192.0.2.1:14550"),  # not this host's address
 ])
 def test_bad_arguments_exit_2_without_traceback(args, needle):
     p = subprocess.run(sitl_cmd(*args, "--duration", "1"), cwd=REPO, capture_output=True, text=True,
@@ -382,6 +383,7 @@ def test_endpoint_that_cannot_bind_closes_its_socket(monkeypatch):
             made.append(self)
 
     monkeypatch.setattr(link.socket, "socket", Recording)
-    with pytest.raises(OSError):
-        link.UdpEndpoint("udpin:256.0.0.1:14550")  # not an address: bind fails
+    # 192.0.2.1 (TEST-NET-1) is not an address of this host: bind fails locally, no traffic.
+    with pytest.raises(OSError, match="udpin:192.0.2.1:14550"):
+        link.UdpEndpoint("udpin:192.0.2.1:14550")
     assert len(made) == 1 and made[0].fileno() == -1  # closed, not leaked

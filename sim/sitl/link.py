@@ -142,9 +142,9 @@ class UdpEndpoint:
             try:
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 self.sock.bind((host, port))
-            except OSError:
+            except OSError as e:
                 self.sock.close()  # the caller never gets this endpoint to close
-                raise
+                raise OSError(e.errno, f"{url}: cannot bind {host}:{port}: {e.strerror or e}") from e
         self.tx_errors = 0
 
     def fileno(self) -> int:
