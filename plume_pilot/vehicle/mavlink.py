@@ -173,9 +173,8 @@ class MavlinkVehicle(Vehicle):
         self.target_system = 1
         self.target_component = 1
         self._hb_mono: float | None = None
-        self._hb_vt: float | None = None
         self._last_rx_mono: float | None = None
-        self._mode, self._mode_name, self._custom_mode = Mode.UNKNOWN, "UNKNOWN", 0
+        self._mode, self._mode_name = Mode.UNKNOWN, "UNKNOWN"
         self._armed = False
         self._landed = LandedState.UNDEFINED
         self._pos = None
@@ -190,14 +189,12 @@ class MavlinkVehicle(Vehicle):
         self._home_amsl_m: float | None = None
         self._amsl_m: float | None = None
         self._rel_alt_m: float | None = None
-        self._sensors_ok = True
         self._acks: dict[int, tuple[int, float]] = {}
         self._seen: set[str] = set()          # message types received from the autopilot
         self.statustext: deque[tuple[float, str]] = deque(maxlen=200)
         # Setpoint stream.
         self._streaming = False
         self._setpoint = (0.0, 0.0, 0.0)
-        self._stream_started_vt: float | None = None
         self._last_sp_mono = -math.inf
         self._last_sp_stamp = -math.inf
         self._in_control = False
@@ -344,9 +341,8 @@ class MavlinkVehicle(Vehicle):
                 return
             self.autopilot = (Autopilot.PX4 if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4
                               else Autopilot.ARDUPILOT)
-            self._hb_mono, self._hb_vt = mono, self.clock.t_s
+            self._hb_mono = mono
             self._armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self._custom_mode = msg.custom_mode
             mode, name = (px4_mode(msg.custom_mode) if self.autopilot is Autopilot.PX4
                           else copter_mode(msg.custom_mode))
             self._mode, self._mode_name = mode, name
@@ -507,7 +503,6 @@ class MavlinkVehicle(Vehicle):
         with self._lock:
             if not self._streaming:
                 self._streaming = True
-                self._stream_started_vt = self.clock.now()
                 self.sessions.append([])
 
     def stop_commanding(self) -> None:
