@@ -351,6 +351,25 @@ def test_home_before_arming_is_where_the_vehicle_stands_not_the_source():
         assert home.altitude == round(h.ap.scenario.home.alt_m * 1000)
 
 
+def test_home_moves_to_where_the_vehicle_arms_again():
+    h = Harness()
+    h.arm_and_takeoff()
+    h.start_offboard((0.0, -1.0, 0.0))
+    h.run(5.0)  # ~5 m west
+    h.stream = None
+    assert h.command(mavlink.MAV_CMD_NAV_LAND) == ACC
+    assert h.run_until(lambda: not h.ap.armed, 30.0)
+    n, e = h.ap.pos[0], h.ap.pos[1]
+    start = h.ap.scenario.vehicle_start_ned_m
+    assert math.hypot(n - start[0], e - start[1]) > 3.0
+    assert h.command(SET_MODE, 1, 4, 3) == ACC  # Hold: arming is refused in Land
+    k = len(h.rx)
+    assert h.command(ARM, 1) == ACC
+    (home,) = [m for _, m in h.rx[k:] if m.get_type() == "HOME_POSITION"]
+    assert (home.x, home.y) == pytest.approx((n, e))
+    assert h.ap.home_ned[:2] == (n, e)
+
+
 def test_extended_sys_state_vtol_state_undefined_for_a_quadrotor():
     h = Harness()
     h.run(1.0)
