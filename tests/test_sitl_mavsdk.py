@@ -45,8 +45,9 @@ def test_mavsdk_connects_arms_takes_off_flies_offboard_reads_wind_and_lands(tmp_
     proc = subprocess.Popen(sitl_cmd("--speed", "3", "--seed", "2", "--truth", str(truth),
                                      "--mavlink", f"udpout:127.0.0.1:{port}"),
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
-    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    m = None
     try:
+        m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         assert m.add_any_connection(f"udpin://127.0.0.1:{port}") is not None
         system = m.first_autopilot(20.0)
         assert system is not None, "MAVSDK did not discover the SITL autopilot"
@@ -104,10 +105,14 @@ def test_mavsdk_connects_arms_takes_off_flies_offboard_reads_wind_and_lands(tmp_
         in_air.wait(lambda v: v is False, 30, "landed")
         armed.wait(lambda v: v is False, 15, "auto-disarmed")
     finally:
-        m.destroy()
+        if m is not None:
+            m.destroy()
         proc.terminate()
         try:
             proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # never leave the SITL running
+            proc.wait()
         finally:
             err.close()
     assert proc.returncode == 0
