@@ -52,11 +52,16 @@ class MiniAutopilot:
         self.quiet: set[int] = set()
         self.intervals: dict[int, float] = {}
         self._stop = threading.Event()
+        self._rebooted = threading.Event()
         self._t0 = time.monotonic()
         self._th = threading.Thread(target=self._loop, daemon=True)
 
     def t(self) -> float:
         return (time.monotonic() - self._t0) * self.speed
+
+    def reboot(self) -> None:
+        self._t0 = time.monotonic()
+        self._rebooted.set()
 
     def start(self) -> MiniAutopilot:
         self._th.start()
@@ -71,6 +76,9 @@ class MiniAutopilot:
         nxt = {"hb": 0.0, "pos": 0.0, "wind": 0.0, "odour": 0.0}
         px4 = self.flavour == "px4"
         while not self._stop.is_set():
+            if self._rebooted.is_set():
+                self._rebooted.clear()
+                nxt = dict.fromkeys(nxt, 0.0)
             t = self.t()
             ms = int(t * 1000)
             m = self.conn.mav
@@ -344,3 +352,16 @@ def test_connect_requests_streams_the_autopilot_does_not_send(tmp_path):
     finally:
         v.close()
         ap.stop()
+
+
+def test_wait_until_returns_when_the_autopilot_reboots(link):
+    """An autopilot reboot (or time_boot_ms wrapping) sends vehicle time back to 0: a wait
+    for a time on the old clock must return, not block for the old uptime (the runner,
+    and its Ctrl-C, would freeze)."""
+    v, ap, _ = link
+    ap._t0 -= 20.0 / ap.speed  # 20 s of uptime
+    assert wait_for(lambda: (v.clock.t_s or 0.0) > 20.0)
+    target = v.clock.t_s + 1.0
+    ap.reboot()
+    tel = v.wait_until(target, timeout_s=3.0)
+    assert tel.t_s < 10.0

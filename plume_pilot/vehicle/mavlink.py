@@ -124,12 +124,14 @@ class _Clock:
         self.mono: float = 0.0
         self.ratio = 1.0
         self.measured = False
+        self.reboots = 0
         self._hist: deque[tuple[float, float]] = deque()
 
     def update(self, t_s: float, mono: float) -> None:
         if self.t_s is not None and t_s < self.t_s - 5.0:
-            # Autopilot rebooted: start over.
+            # Autopilot rebooted (or time_boot_ms wrapped): start over.
             self._hist.clear()
+            self.reboots += 1
         elif self.t_s is not None and t_s <= self.t_s:
             return
         self.t_s, self.mono = t_s, mono
@@ -433,9 +435,12 @@ class MavlinkVehicle(Vehicle):
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
         w0 = time.monotonic()
         with self._cond:
+            reboots = self.clock.reboots
             while not self._closed.is_set():
                 if self.clock.t_s is not None and self.clock.t_s >= t_s - 1e-6:
                     break
+                if self.clock.reboots != reboots:
+                    break  # vehicle time went back: t_s is on the old clock
                 # Silence counts from the call at the earliest (as FakeVehicle does): on a
                 # link that is already silent, every call still waits its timeout instead
                 # of returning at once (the link-lost loop would spin a core).
