@@ -511,7 +511,10 @@ class MissionRunner:
         self.tel = tel
         if self._stop:
             raise MissionEnd("interrupted", "stop requested (Ctrl-C)", Action.HOLD)
-        if not tel.link_ok or (tel.heartbeat_age_s is not None and tel.heartbeat_age_s > fs.link_timeout_s):
+        # The configured timeout decides when the heartbeat's age is known (the backend's
+        # link_ok has its own fixed limit).
+        if (tel.heartbeat_age_s >= fs.link_timeout_s - 1e-9 if tel.heartbeat_age_s is not None
+                else not tel.link_ok):
             self.tel = self._link_lost(tel)
         return self.tel
 

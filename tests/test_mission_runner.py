@@ -391,3 +391,17 @@ def test_stale_position_holds_instead_of_flying_on_it():
     assert "position_stale" in out.failsafes and out.action == "hold"
     assert v.mode is Mode.HOLD and not v.streaming
     assert not [sp for sp in v.setpoints if sp[0] > 9.5]
+
+
+def test_link_timeout_is_the_configured_one():
+    # A 4 s gap on a link configured to tolerate 6 s is not a link loss (the backend's own
+    # link_ok flag has a fixed limit; the mission's timeout decides).
+    m = mission(failsafes={"link_timeout_s": 6.0})
+    out, v, r, events, _ = fly(m, faults=FakeFaults(link_drop=(8.0, 4.0)))
+    assert "link_lost" not in out.failsafes and not any("LINK LOST" in e[1] for e in events)
+    # ...and a longer one is.
+    out, v, r, events, _ = fly(m, faults=FakeFaults(link_drop=(8.0, 8.0)))
+    assert "link_lost" in out.failsafes
+    # The pilot stopped streaming once the gap reached the configured 6 s.
+    last = max(t for t, _ in v.setpoints if t < 16.0)
+    assert 8.0 + 6.0 - 0.2 <= last <= 8.0 + 6.0 + 0.2

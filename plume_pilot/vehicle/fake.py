@@ -198,7 +198,9 @@ class FakeVehicle(Vehicle):
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
         start = self.t_s
-        while self.t_s < t_s - 1e-9:
+        # As over a real link: the pilot's vehicle time is the newest it received, so a wait
+        # on a silent link lasts until its timeout.
+        while self.last_seen_t < t_s - 1e-9:
             self.t_s = round(self.t_s + self.dt_s, 9)
             self._physics()
             if not self._link_down():
