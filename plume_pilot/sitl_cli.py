@@ -155,16 +155,25 @@ def bench_sitl(speed: float = 20.0, duration_s: float = 60.0, autopilot: str = "
     pymavlink client that arms, enters offboard/guided and streams a velocity setpoint every
     50 ms of *vehicle* time. Returns the achieved real-time factor (sim s / wall s) and
     the traffic. Kept up means the factor is within 5 % of ``speed``."""
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
     tmp = tempfile.NamedTemporaryFile(suffix=".jsonl", delete=False)
     tmp.close()
+    try:  # the socket and the truth file go on every path (a failed start, an error)
+        sock.bind(("127.0.0.1", 0))
+        return _bench_sitl(sock, tmp.name, speed, duration_s, autopilot)
+    finally:
+        sock.close()
+        os.unlink(tmp.name)
+
+
+def _bench_sitl(sock: socket.socket, truth_path: str, speed: float, duration_s: float,
+                autopilot: str) -> dict:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    port = sock.getsockname()[1]
     cmd = [sys.executable, "-m", "plume_pilot.cli", "sitl", "--autopilot", autopilot,
            "--speed", str(speed), "--duration", str(duration_s), "--mavlink",
-           f"udpout:127.0.0.1:{port}", "--truth", tmp.name]
+           f"udpout:127.0.0.1:{port}", "--truth", truth_path]
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t_start = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -224,16 +233,12 @@ def bench_sitl(speed: float = 20.0, duration_s: float = 60.0, autopilot: str = "
         if proc.returncode is None:
             proc.kill()
             proc.wait()
-        sock.close()
     final = {}
-    try:
-        with open(tmp.name, encoding="utf-8") as fh:
-            for line in fh:
-                rec = json.loads(line)
-                if rec.get("type") == "final":
-                    final = rec
-    finally:
-        os.unlink(tmp.name)
+    with open(truth_path, encoding="utf-8") as fh:
+        for line in fh:
+            rec = json.loads(line)
+            if rec.get("type") == "final":
+                final = rec
     link = final.get("link", {})
     sim_s = float(final.get("t_s", 0.0))
     wall_s = float(link.get("wall_s", 0.0)) or ((t_end - t_first) if t_first else float("nan"))

@@ -387,3 +387,28 @@ def test_endpoint_that_cannot_bind_closes_its_socket(monkeypatch):
     with pytest.raises(OSError, match="udpin:192.0.2.1:14550"):
         link.UdpEndpoint("udpin:192.0.2.1:14550")
     assert len(made) == 1 and made[0].fileno() == -1  # closed, not leaked
+
+
+def test_bench_sitl_cleans_up_when_the_sitl_cannot_start(monkeypatch, tmp_path):
+    import socket
+    import tempfile
+
+    from plume_pilot import sitl_cli
+
+    made = []
+
+    class Recording(socket.socket):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append(self)
+
+    def no_start(*_a, **_kw):
+        raise OSError("cannot start")
+
+    monkeypatch.setattr(sitl_cli.socket, "socket", Recording)
+    monkeypatch.setattr(sitl_cli.subprocess, "Popen", no_start)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    with pytest.raises(OSError, match="cannot start"):
+        sitl_cli.bench_sitl(speed=20.0, duration_s=1.0)
+    assert list(tmp_path.iterdir()) == []  # no truth file left behind
+    assert len(made) == 1 and made[0].fileno() == -1  # socket closed
