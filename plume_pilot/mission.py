@@ -32,6 +32,7 @@ import numpy as np
 from plume_pilot import dataconf
 from plume_pilot.navigation import Navigator, NavigatorParams, Phase, Strategy
 from plume_pilot.vehicle.base import (
+    Autopilot,
     CommandRejected,
     LandedState,
     LinkLost,
@@ -547,9 +548,11 @@ class MissionRunner:
             raise MissionEnd("link_lost", "link was lost", Action(act.value))
         if not was_in_control:
             raise MissionEnd("link_lost", "link was lost outside offboard control", None)
-        # Resume only from what the autopilot's own failsafe does (hold) or our own mode;
-        # anything else (RTL, LAND, a pilot's mode) is someone else's decision.
-        if not tel.armed or tel.mode not in (Mode.OFFBOARD, Mode.HOLD):
+        # Resume only from what the autopilot's own failsafe does (PX4: Hold; ArduPilot stops
+        # in GUIDED, so its LOITER is the RC pilot's) or our own mode; anything else (RTL,
+        # LAND, a pilot's mode) is someone else's decision.
+        own = (Mode.OFFBOARD,) if self.v.autopilot is Autopilot.ARDUPILOT else (Mode.OFFBOARD, Mode.HOLD)
+        if not tel.armed or tel.mode not in own:
             raise MissionEnd("link_lost", f"link restored with mode {tel.mode_name}; not taking it back",
                              None)
         self._enter_offboard()

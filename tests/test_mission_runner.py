@@ -414,3 +414,18 @@ def test_transit_outside_the_take_off_fence_refused_before_arming():
     out, v, r, events, _ = fly(m)
     assert out.outcome == "geofence" and "transit" in out.reason
     assert not v.commands and not v.armed
+
+
+def test_ardupilot_loiter_after_link_loss_is_not_taken_back():
+    # ArduPilot's own reaction to lost setpoints is to stop in GUIDED; LOITER after a link
+    # loss is the RC pilot's doing, so the pilot must not resume (PX4's Hold is resumable).
+    from plume_pilot.vehicle.base import Autopilot
+
+    m = mission(failsafes={"link_timeout_s": 1.0})
+    v = FakeVehicle(ConePlume(), wind_const, start_ned_m=(0.0, 0.5, 0.0), guided_takeoff=True,
+                    offboard_loss_s=1e9, faults=FakeFaults(link_drop=(8.0, 4.0),
+                                                           mode_takeover=(10.0, Mode.HOLD)))
+    v.autopilot = Autopilot.ARDUPILOT
+    out = MissionRunner(m, v, on_event=lambda t, s: None).run()
+    assert out.outcome == "link_lost" and "not taking it back" in out.reason
+    assert v.mode is Mode.HOLD and not [c for c in v.commands if c[0] >= 8.0]
