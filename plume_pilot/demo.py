@@ -211,8 +211,16 @@ def _handler(args: argparse.Namespace) -> int:
     from plume_pilot.dataconf import ConfigError
     from plume_pilot.vehicle import VehicleError
 
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None:
+        try:  # before starting anything: an unusable --out is bad input
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            print(f"plume-pilot demo: error: --out {out_dir}: cannot create the directory "
+                  f"({e.strerror or e})", file=sys.stderr)
+            return 2
     try:
-        r = run_demo(Path(args.mission), Path(args.scenario), out_dir=Path(args.out) if args.out else None,
+        r = run_demo(Path(args.mission), Path(args.scenario), out_dir=out_dir,
                      speed=args.speed, autopilot=args.autopilot, seed=args.seed, quiet=args.quiet)
     except ConfigError as e:
         print(f"plume-pilot demo: error: {e}", file=sys.stderr)

@@ -62,3 +62,11 @@ def test_judge_counts_only_the_search():
     assert not v["success"] and not v["pilot_claim_correct"]
     v = judge({"outcome": "max_time", "times_s": {"end": 10.0}}, states, final)
     assert not v["success"] and v["pilot_claim_correct"]
+
+
+def test_unusable_out_dir_is_bad_input(tmp_path, capsys):
+    f = tmp_path / "a-file"
+    f.write_text("")
+    assert main(["demo", "--out", str(f / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert str(f / "out") in err and "Traceback" not in err
