@@ -47,6 +47,7 @@ class MiniAutopilot:
         self.odour = 0.25
         self.wind_on = True
         self.wind_epoch_stamp = False  # WIND_COV time_usec as UNIX time (MAVLink allows it)
+        self.prearm_ok = True
         self.gcs_ack_first = False     # first acknowledge a ground station's command (sysid 255)
         # Message ids not streamed until SET_MESSAGE_INTERVAL asks (ArduPilot with SRx_ = 0).
         self.quiet: set[int] = set()
@@ -93,7 +94,8 @@ class MiniAutopilot:
                 if ml.MAVLINK_MSG_ID_LOCAL_POSITION_NED not in self.quiet - set(self.intervals):
                     m.local_position_ned_send(ms, 1.0, 2.0, -3.0, 0.1, 0.0, 0.0)
                 m.extended_sys_state_send(0, 2 if self.armed else 1)
-                m.sys_status_send(0, 0, 0, 0, 12000, 0, 87, 0, 0, 0, 0, 0, 0)
+                pre = ml.MAV_SYS_STATUS_PREARM_CHECK
+                m.sys_status_send(pre, pre, pre if self.prearm_ok else 0, 0, 12000, 0, 87, 0, 0, 0, 0, 0, 0)
                 nxt["pos"] = t + 0.05
             if t >= nxt["wind"] and self.wind_on:
                 if px4:
@@ -365,3 +367,11 @@ def test_wait_until_returns_when_the_autopilot_reboots(link):
     ap.reboot()
     tel = v.wait_until(target, timeout_s=3.0)
     assert tel.t_s < 10.0
+
+
+def test_ready_to_arm_from_the_prearm_check(link):
+    v, ap, _ = link
+    assert wait_for(lambda: v.telemetry().battery_pct is not None)
+    assert v.telemetry().ready_to_arm
+    ap.prearm_ok = False
+    assert wait_for(lambda: not v.telemetry().ready_to_arm)

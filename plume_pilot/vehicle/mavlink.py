@@ -193,6 +193,7 @@ class MavlinkVehicle(Vehicle):
         self._rel_alt_m: float | None = None
         self._acks: dict[int, tuple[int, float]] = {}
         self._seen: set[str] = set()          # message types received from the autopilot
+        self._ready = True                    # SYS_STATUS pre-arm check (True if not reported)
         self.statustext: deque[tuple[float, str]] = deque(maxlen=200)
         # Setpoint stream.
         self._streaming = False
@@ -388,6 +389,9 @@ class MavlinkVehicle(Vehicle):
             self._wind_t = vt
         elif typ == "SYS_STATUS":
             self._battery = None if msg.battery_remaining < 0 else float(msg.battery_remaining)
+            pre = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            if msg.onboard_control_sensors_present & pre:  # PX4 and ArduPilot report it
+                self._ready = bool(msg.onboard_control_sensors_health & pre)
         elif typ == "BATTERY_STATUS":
             if msg.battery_remaining >= 0:
                 self._battery = float(msg.battery_remaining)
@@ -424,7 +428,7 @@ class MavlinkVehicle(Vehicle):
                 odour=self._odour,
                 odour_age_s=None if self._odour_t is None else max(0.0, now - self._odour_t),
                 heartbeat_age_s=hb_age, link_ok=hb_age is not None and hb_age < 3.0,
-                position_t_s=self._pos_t,
+                position_t_s=self._pos_t, ready_to_arm=self._ready,
             )
 
     def odour_peak_since(self, t_s: float) -> float | None:
