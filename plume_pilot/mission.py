@@ -643,12 +643,6 @@ class MissionRunner:
         if r > self.m.geofence.radius_m - self.m.geofence.margin_m:
             raise MissionEnd("geofence", f"vehicle is outside the geofence ({r:.1f} m from centre); "
                              "not taking off", None)
-        tr = self.m.transit
-        if tr is not None:  # the file check cannot know a fence centred on the take-off point
-            d = math.hypot(tr.north_m - self.fence_center[0], tr.east_m - self.fence_center[1])
-            if d > self.m.geofence.radius_m - self.m.geofence.margin_m:
-                raise MissionEnd("geofence", f"transit waypoint is {d:.1f} m from the geofence centre, "
-                                 "beyond radius_m - margin_m; not taking off", None)
         while True:
             if self._stop:  # never arm after a stop request
                 raise MissionEnd("interrupted", "stop requested before take-off", None)
