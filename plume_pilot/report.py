@@ -149,6 +149,13 @@ def _value(e: dict, key: str) -> float | None:
     return _num(e["params"].get(key))
 
 
+def _swept_at_largest_radius(summary: dict, key: str) -> tuple[float, list[dict]]:
+    """(largest radius, its groups that have a success rate, sorted by ``key``)."""
+    rmax = max(summary["config"]["experiment"]["radii_m"])
+    es = [e for e in _entries(summary, rmax) if e["success_rate"] is not None]
+    return rmax, sorted(es, key=lambda e: _value(e, key))
+
+
 def _sweep_key(summary: dict) -> str | None:
     keys = list(summary["config"]["experiment"]["sweep"])
     return keys[0] if keys else None
@@ -603,11 +610,7 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
     gu = next((s for s in summaries.values() if _sweep_key(s) == GUST_KEY), None)
     me_drop = None
     if me is not None:
-        rmax = max(me["config"]["experiment"]["radii_m"])
-        es = sorted(
-            [e for e in _entries(me, rmax) if e["success_rate"] is not None],
-            key=lambda e: _value(e, MEANDER_KEY),
-        )
+        rmax, es = _swept_at_largest_radius(me, MEANDER_KEY)
         if len(es) >= 2:
             lo, hi = es[0], es[-1]
             me_drop = lo["success_rate"] - hi["success_rate"]
@@ -637,11 +640,7 @@ def conclusions(summaries: dict[str, dict]) -> list[tuple[str, str, str]]:
                 )
             )
     if gu is not None:
-        rmax = max(gu["config"]["experiment"]["radii_m"])
-        es = sorted(
-            [e for e in _entries(gu, rmax) if e["success_rate"] is not None],
-            key=lambda e: _value(e, GUST_KEY),
-        )
+        rmax, es = _swept_at_largest_radius(gu, GUST_KEY)
         if len(es) >= 2:
             base = es[0]["success_rate"]
             dev = max(abs(e["success_rate"] - base) for e in es)
