@@ -13,6 +13,7 @@ import hashlib
 import re
 import socket
 import time
+from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -82,6 +83,10 @@ class Codec:
             self.parser.signing.secret_key = signing_key
             self.parser.signing.timestamp = signing_timestamp_now()
         self.counters = {"frames": 0, "bad_frames": 0, "rejected_signature": 0, "unknown_msgid": 0}
+        # Per sender (system, component): valid frames and the frames its sequence numbers
+        # say never arrived (MAVLink's seq is there to measure loss). Bounded: a flood of
+        # random sender ids must not grow it without limit.
+        self.sources: dict[tuple[int, int], list[int]] = {}  # -> [frames, lost, last_seq]
 
     def feed(self, data: bytes, datagram: bool = True) -> list:
         """All complete, valid messages in ``data``.
@@ -115,8 +120,32 @@ class Codec:
                 self.counters["unknown_msgid"] += 1
                 continue
             self.counters["frames"] += 1
+            self._count_source(m)
             out.append(m)
         return out
+
+    MAX_SOURCES = 64
+
+    def _count_source(self, m) -> None:
+        key = (m.get_srcSystem(), m.get_srcComponent())
+        seq = m.get_seq()
+        rec = self.sources.get(key)
+        if rec is None:
+            if len(self.sources) < self.MAX_SOURCES:
+                self.sources[key] = [1, 0, seq]
+            return
+        rec[0] += 1
+        rec[1] += (seq - rec[2] - 1) % 256
+        rec[2] = seq
+
+    def source_stats(self, min_frames: int = 10) -> dict[str, dict[str, int]]:
+        """``{"SYS:COMP": {"frames": n, "lost": k}}`` for every sender of at least
+        ``min_frames`` valid frames (one-off senders, e.g. random junk, left out)."""
+        return {
+            f"{s}:{c}": {"frames": r[0], "lost": r[1]}
+            for (s, c), r in sorted(self.sources.items())
+            if r[0] >= min_frames
+        }
 
 
 class Packer:
@@ -149,8 +178,16 @@ class UdpEndpoint:
     an error, never silence."""
 
     MAX_CONSECUTIVE_TX_ERRORS = 200
+    # udpin: a new sender replaces the client only after the client has sent no valid frame
+    # for this long (host seconds). PX4 keeps the first client of a UDP link for good
+    # (mavlink_receiver.cpp, set_client_source_initialized); following every sender, as
+    # pymavlink's udpin does, let one stray datagram (junk, a second program) take the
+    # telemetry away from the pilot.
+    PEER_TIMEOUT_S = 3.0
 
-    def __init__(self, url: str, signing_key: bytes | None = None) -> None:
+    def __init__(
+        self, url: str, signing_key: bytes | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         kind, host, port = parse_url(url)
         self.url = url
         self.kind = kind
@@ -172,6 +209,9 @@ class UdpEndpoint:
                 raise OSError(e.errno, f"{url}: cannot bind {host}:{port}: {e.strerror or e}") from e
         self.tx_errors = 0
         self._tx_errors_in_row = 0
+        self.clock = clock
+        self._peer_heard: float | None = None  # host time of the client's last valid frame
+        self.peer_changes = 0
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -186,9 +226,21 @@ class UdpEndpoint:
                 return out
             except OSError:
                 return out
-            if self.kind != "udpout":
-                self.peer = addr
-            out.extend(self.codec.feed(data))
+            msgs = self.codec.feed(data)
+            if self.kind != "udpout" and msgs:
+                self._heard(addr)
+            out.extend(msgs)
+
+    def _heard(self, addr: tuple[str, int]) -> None:
+        """A datagram with a valid frame came from ``addr``: it is the client if there is
+        none yet, if it already is, or if the client has gone silent; garbage never is."""
+        now = self.clock()
+        if addr != self.peer:
+            if self.peer is not None and now - self._peer_heard < self.PEER_TIMEOUT_S:
+                return
+            self.peer_changes += self.peer is not None
+            self.peer = addr
+        self._peer_heard = now
 
     def send(self, buf: bytes) -> None:
         if self.peer is None:

@@ -49,6 +49,7 @@ class SitlProcess:
         truth: str | Path | None = None,
         duration_s: float | None = None,
         log: str | Path | None = None,
+        signing_key: str | None = None,
         command: Sequence[str] = SITL_COMMAND,
     ) -> None:
         if (port is None) == (url is None):
@@ -74,6 +75,8 @@ class SitlProcess:
             self.cmd += ["--truth", str(Path(truth).resolve())]
         if duration_s is not None:
             self.cmd += ["--duration", str(duration_s)]
+        if signing_key is not None:  # as --signing-key takes it: 64 hex digits or a passphrase
+            self.cmd += ["--signing-key", signing_key]
         self.log = Path(log).resolve() if log else None
         self.proc: subprocess.Popen | None = None
         self.returncode: int | None = None

@@ -229,11 +229,18 @@ class Runner:
 
     def final(self) -> dict:
         link = {"rx_frames": 0, "rx_bad_frames": 0, "rx_rejected_signature": 0, "tx_errors": 0}
+        sources: dict[str, dict[str, int]] = {}
         for ep in self.endpoints:
             link["rx_frames"] += ep.codec.counters["frames"]
             link["rx_bad_frames"] += ep.codec.counters["bad_frames"]
             link["rx_rejected_signature"] += ep.codec.counters["rejected_signature"]
             link["tx_errors"] += ep.tx_errors
+            for src, st in ep.codec.source_stats().items():
+                acc = sources.setdefault(src, {"frames": 0, "lost": 0})
+                acc["frames"] += st["frames"]
+                acc["lost"] += st["lost"]
+        # Valid frames per sender and the frames its sequence numbers show were lost.
+        link["rx_sources"] = sources
         link.update(self.counters)
         link["wall_s"] = round(self.wall_elapsed_s, 3)
         return self.ap.final_record({"link": link})
