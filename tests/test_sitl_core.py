@@ -281,9 +281,6 @@ def test_setpoint_with_nan_or_unknown_frame_is_ignored():
 def test_px4_takeoff_land_and_auto_disarm():
     h = Harness()
     h.run(2.0)
-    assert (
-        h.command(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN) == mavlink.MAV_RESULT_DENIED
-    )  # disarmed
     h.command(ARM, 1)
     assert h.command(mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, NAN) == ACC
     assert h.ap.mode == Mode.AUTO_TAKEOFF

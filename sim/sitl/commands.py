@@ -223,9 +223,8 @@ class CommandHandler:
         alt = p[6]
         st = self.s
         if self.px4:
-            if not st.armed:
-                self.out.statustext(mavlink.MAV_SEVERITY_WARNING, "Takeoff denied: disarmed")
-                return DENIED
+            # PX4 Commander (NAV_TAKEOFF) only changes the mode, which UserModeIntention always
+            # allows while disarmed: the vehicle takes off once armed.
             # PX4 takes param7 as AMSL altitude; NaN means MIS_TAKEOFF_ALT.
             rel = self.params["MIS_TAKEOFF_ALT"] if math.isnan(alt) else alt - self.scenario.home.alt_m
         else:

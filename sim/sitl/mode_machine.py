@@ -139,8 +139,7 @@ class ModeMachine:
         if mode in (Mode.AUTO_MISSION, Mode.AUTO):
             return refused  # no mission support
         if mode is Mode.AUTO_TAKEOFF:
-            if not self.s.armed:
-                return DENIED
+            # Allowed while disarmed too (PX4 UserModeIntention::change); it flies once armed.
             self.start_takeoff(self.params["MIS_TAKEOFF_ALT"])
             return ACCEPTED
         self.set_mode(mode, "command")
@@ -182,13 +181,15 @@ class ModeMachine:
         st = self.s
         if st.armed:
             return ACCEPTED
-        # PX4 Commander: every refused arm (TRANSITION_DENIED) is TEMPORARILY_REJECTED.
+        # PX4 Commander: every refused arm (TRANSITION_DENIED) is TEMPORARILY_REJECTED;
+        # ArduPilot GCS_MAVLINK::handle_command_component_arm_disarm: FAILED.
         if self.scenario.faults.deny_arming:
             self.out.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Preflight Fail: arming denied (fault)")
             return TEMP_REJECTED if self.px4 else FAILED
         if not self.ready_to_arm:
+            # ArduPilot: any AP_Arming::arm() refusal is FAILED (GCS_Common.cpp).
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, "Arming denied: not ready (estimator)")
-            return TEMP_REJECTED
+            return TEMP_REJECTED if self.px4 else FAILED
         if not self._mode_armable():
             if self.behaviour is not Behaviour.OFFBOARD:
                 self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"Arming denied in {self.mode.label}")
