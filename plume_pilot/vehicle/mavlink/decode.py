@@ -131,6 +131,19 @@ class VehicleState:
     seen: set[str] = field(default_factory=set)  # message types received from the autopilot
     ready: bool = True  # SYS_STATUS pre-arm check (True if not reported)
     statustext: deque[tuple[float, str]] = field(default_factory=lambda: deque(maxlen=200))
+    # Frames taken from the autopilot locked on, and the frames its sequence numbers say
+    # never arrived (or were never applied): the pilot's measure of lost telemetry.
+    rx_frames: int = 0
+    rx_lost: int = 0
+    last_seq: int | None = None
+
+
+def _count_frame(st: VehicleState, msg) -> None:
+    seq = msg.get_seq()
+    if st.last_seq is not None:
+        st.rx_lost += (seq - st.last_seq - 1) % 256
+    st.last_seq = seq
+    st.rx_frames += 1
 
 
 def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: int) -> bool:
@@ -151,6 +164,7 @@ def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: 
             st.target_system, st.target_component = src
         elif src != (st.target_system, st.target_component):
             return False
+        _count_frame(st, msg)
         st.autopilot = Autopilot.PX4 if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4 else Autopilot.ARDUPILOT
         st.hb_mono = mono
         st.hb_t = vclock.t_s if vclock.t_s is not None else 0.0
@@ -161,6 +175,7 @@ def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: 
         return True
     if st.hb_mono is None or src != (st.target_system, st.target_component):
         return False  # not (yet) the autopilot we locked on
+    _count_frame(st, msg)
     tb = getattr(msg, "time_boot_ms", None)
     if tb is not None and typ != "SET_POSITION_TARGET_LOCAL_NED" and not vclock.update(tb / 1000.0, mono):
         return False  # a stamp far off the vehicle clock: neither its time nor its data

@@ -239,8 +239,12 @@ class Link:
         mav = self.conn.mav
         _reset_parser(mav)
         try:
-            return mav.parse_buffer(data) or []
+            msgs = mav.parse_buffer(data) or []
+            if mav.buf_len() > 0:
+                self.counters["bad_frames"] += 1  # a frame cut short, dropped with the datagram
+            return msgs
         except mavlink.MAVError:  # robust parsing reports bad frames as BAD_DATA; a backstop
+            self.counters["bad_frames"] += 1
             return []
         finally:
             _reset_parser(mav)

@@ -11,6 +11,7 @@ from one injected :class:`HostClock`. In lockstep (``lockstep=True``, for the bu
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
@@ -97,6 +98,10 @@ class MavlinkVehicle(Vehicle):
         self.receiver = Receiver(self.link, on_message, self._closed)
         self._threads: list[threading.Thread] = []
         self._log_failure_reported = False
+        # Lockstep, after connect: called with the new vehicle time from the caller's thread
+        # whenever an applied message advances it (a soak paces its junk by it).
+        self.on_vehicle_time: Callable[[float], None] | None = None
+        self._hook_t: float | None = None
 
     # ------------------------------------------------------------------ views
     @property
@@ -138,6 +143,17 @@ class MavlinkVehicle(Vehicle):
     @property
     def last_rx_error(self) -> str:
         return self.receiver.last_error
+
+    @property
+    def rx_stats(self) -> dict[str, int]:
+        """What the receiver took in: ``frames`` applied from the autopilot locked on,
+        ``lost`` (frames its sequence numbers say never arrived), and the frames dropped as
+        ``bad_frames`` (CRC, length, truncation), ``rejected_signature`` and
+        ``unknown_msgid``."""
+        with self._lock:
+            out = {"frames": self.state.rx_frames, "lost": self.state.rx_lost}
+        out.update(self.link.counters)
+        return out
 
     @property
     def stream_errors(self) -> int:
@@ -261,8 +277,12 @@ class MavlinkVehicle(Vehicle):
         with self._cond:
             self.clock.stall_s = 0.0
             self._take(msg, mono)
-            if self._echoed and self.clock.t_s is not None:
-                self.stream.tick_vehicle_time(self.clock.t_s)
+            t = self.clock.t_s if self._echoed else None
+            if t is not None:
+                self.stream.tick_vehicle_time(t)
+        if t is not None and t != self._hook_t and self.on_vehicle_time is not None:
+            self._hook_t = t
+            self.on_vehicle_time(t)
         return True
 
     def _wait_lockstep(self, t_s: float, timeout_s: float) -> None:
