@@ -64,7 +64,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dask-flights", type=int, default=20_000, help="flights of the Dask file")
     p.add_argument("--out", type=Path, default=None, help="keep the sweep's outputs here (default: discard)")
     p.add_argument("--no-hooks", action="store_true", help="skip the other subsystems' sections (SITL, fly)")
+    _register_soak(p)
     p.set_defaults(func=run)
+
+
+def _register_soak(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group(
+        "robustness soak (--soak; issue 11)",
+        "Lockstep SITL flights only (nothing depends on load): junk datagrams into the SITL and "
+        "the pilot during a flight against the same flight without junk; consecutive flights "
+        "without a failsafe; unsigned commands against a signed SITL. Writes --out/soak.json "
+        "(after each phase) and --out/flights.csv (per flight); exits 1 if a figure fails.",
+    )
+    g.add_argument("--soak", action="store_true", help="run the robustness soak instead of the bench")
+    g.add_argument("--frames", type=int, default=100_000, help="junk datagrams over the junk flights")
+    g.add_argument("--flights", type=int, default=50, help="consecutive lockstep flights")
+    g.add_argument(
+        "--unsigned-commands", type=int, default=5_000, help="unsigned commands sent to the signed SITL"
+    )
+    g.add_argument("--soak-seed", type=int, default=2026, help="seed of the flights and the junk")
+    g.add_argument(
+        "--soak-max-time",
+        type=float,
+        default=None,
+        metavar="S",
+        help="shorten the mission to S vehicle seconds (default: the demo mission's own)",
+    )
 
 
 def _print_section(title: str, values: dict[str, Any], stream: Any) -> None:
@@ -82,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
     from plume_pilot.bench.dask import bench_dask
     from plume_pilot.dataconf import ConfigError
 
+    if getattr(args, "soak", False):
+        return _run_soak(args)
     for name in ("fields", "fliers", "steps", "brute_steps"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
@@ -127,3 +154,26 @@ def run(args: argparse.Namespace) -> int:
             values = {"error": f"{type(e).__name__}: {e}"}
         _print_section(title, values, out)
     return 0 if ok else 1
+
+
+def _run_soak(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from plume_pilot.bench.soak import SoakConfig, run_soak
+
+    try:
+        cfg = SoakConfig(
+            frames=args.frames,
+            flights=args.flights,
+            unsigned=args.unsigned_commands,
+            seed=args.soak_seed,
+            max_mission_time_s=args.soak_max_time,
+        )
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="plume-soak-"))
+    print(f"soak: results in {out}/soak.json and {out}/flights.csv", flush=True)
+    res = run_soak(cfg, out, progress=lambda line: print(line, flush=True))
+    print(f"soak: {'all figures reached' if res['ok'] else 'FAILED'} ({res['wall_s']:.0f} s)", flush=True)
+    return 0 if res["ok"] else 1
