@@ -9,13 +9,14 @@ import json
 
 from plume_pilot import resources
 from plume_pilot.bench.soak import (
+    PILOT_ID,
     Injector,
     SoakConfig,
     _mission,
     _same_flight,
-    _unsigned_commands,
     fly_lockstep,
     run_soak,
+    unsigned_commands,
 )
 
 
@@ -67,7 +68,7 @@ def test_the_flight_check_sees_a_flight_changed_by_forged_valid_commands(tmp_pat
 
     def forged(port, vehicle):
         inj = Injector(20.0)
-        inj.add(port, _unsigned_commands(1))
+        inj.add(port, unsigned_commands(PILOT_ID, 1))
         return inj
 
     clean = fly_lockstep(mission, scenario, tmp_path / "a", autopilot="px4", seed=3)

@@ -43,8 +43,7 @@ from plume_pilot.flight import fly_mission
 from plume_pilot.mission import Mission, fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
-from sim.sitl.fuzz import Junk
-from sim.sitl.link import Packer
+from sim.sitl.fuzz import Junk, pilot_templates, sitl_templates, unsigned_commands
 from sim.sitl.process import SitlProcess, read_truth
 
 PILOT_ID = (245, 191)  # MavlinkVehicle's default source system / component
@@ -128,64 +127,6 @@ class Injector:
 def _junk(seed: int, templates: list[bytes]) -> tuple[Junk, Callable[[], bytes]]:
     j = Junk(random.Random(seed), templates, protected=(SITL_ID, PILOT_ID))
     return j, lambda: j.next()[1]
-
-
-def _pilot_templates() -> list[bytes]:
-    """Frames as the pilot sends them (to mutate into the SITL's junk)."""
-    pk = Packer(*PILOT_ID)
-    m = pk.mav
-    return [
-        pk.pack(m.heartbeat_encode(18, 8, 0, 0, 4)),
-        pk.pack(
-            m.set_position_target_local_ned_encode(1000, 1, 1, 1, 0xDC7, 0, 0, 0, 0.5, 0, 0, 0, 0, 0, 0, 0)
-        ),
-        pk.pack(m.timesync_encode(123456789, 1_000_000_000)),
-        pk.pack(m.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)),
-    ]
-
-
-def _sitl_templates() -> list[bytes]:
-    """Frames as the SITL sends them (to mutate into the pilot's junk)."""
-    pk = Packer(*SITL_ID)
-    m = pk.mav
-    return [
-        pk.pack(m.heartbeat_encode(2, 12, 129, 6 << 16, 4)),
-        pk.pack(m.local_position_ned_encode(1000, 1.0, 2.0, -2.0, 0.1, 0.2, 0.0)),
-        pk.pack(m.named_value_float_encode(1000, b"ODOR", 12.5)),
-        pk.pack(m.timesync_encode(0, 1_000_000_000)),
-        pk.pack(m.command_ack_encode(176, 0, 0, 0, *PILOT_ID)),
-    ]
-
-
-def _unsigned_commands(seed: int) -> Callable[[], bytes]:
-    """Unsigned, MAVLink 1 and wrongly signed commands a signed SITL must reject: sent as
-    the pilot itself and as a ground station, each one the SITL would obey if it were
-    signed (disarm, land, return, a mode, a setpoint, a parameter)."""
-    rng = random.Random(seed)
-    wrong = hashlib.sha256(b"not the key").digest()
-    packers = [Packer(*PILOT_ID), Packer(255, 190), Packer(*PILOT_ID, signing_key=wrong, link_id=3)]
-
-    def make() -> bytes:
-        p = rng.choice(packers)
-        m = p.mav
-        msgs = [
-            m.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0),  # force disarm
-            m.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0),  # land
-            m.command_long_encode(1, 1, 20, 0, 0, 0, 0, 0, 0, 0, 0),  # return to launch
-            m.command_long_encode(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0),  # DO_SET_MODE hold
-            m.command_int_encode(1, 1, 0, 21, 0, 0, 0, 0, 0, 0, 0, 0, 0),
-            m.set_position_target_local_ned_encode(
-                0, 1, 1, 1, 0xDC7, 0, 0, 0, 3.0, -3.0, -1.0, 0, 0, 0, 0, 0
-            ),
-            m.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 0.2, 9),
-            m.set_mode_encode(1, 1, 5 << 16),
-        ]
-        msg = rng.choice(msgs)
-        if rng.random() < 0.2 and p.mav.signing.secret_key is None:
-            return bytes(msg.pack(m, force_mavlink1=True))  # MAVLink 1: cannot be signed
-        return p.pack(msg)
-
-    return make
 
 
 def _mission(cfg: SoakConfig, scenario: Path) -> Mission:
@@ -364,8 +305,8 @@ class Soak:
                 # A little faster than even: the limit is reached just before the end.
                 inj = Injector(1.02 * per_flight / 2 / dur_s, limit=math.ceil(per_flight / 2))
                 js, jp = (
-                    _junk(cfg.seed * 10 + 2 * i, _pilot_templates()),
-                    _junk(cfg.seed * 10 + 2 * i + 1, _sitl_templates()),
+                    _junk(cfg.seed * 10 + 2 * i, pilot_templates(PILOT_ID)),
+                    _junk(cfg.seed * 10 + 2 * i + 1, sitl_templates(SITL_ID, PILOT_ID)),
                 )
                 junks.extend([js[0], jp[0]])
                 inj.add(port, js[1])
@@ -450,7 +391,7 @@ class Soak:
                 port: int, vehicle: MavlinkVehicle, i: int = i, dur_s: float = dur_s, n: float = n
             ) -> Injector:
                 inj = Injector(1.02 * n / dur_s, limit=math.ceil(n))
-                inj.add(port, _unsigned_commands(cfg.seed * 10 + i))
+                inj.add(port, unsigned_commands(PILOT_ID, cfg.seed * 10 + i))
                 return inj
 
             r = self._fly("signing", i, autopilot=ap, seed=cfg.seed, signing_key=key, junk=make)

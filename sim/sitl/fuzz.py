@@ -22,10 +22,14 @@ in ``redrawn``.
 
 from __future__ import annotations
 
+import hashlib
 import random
+from collections.abc import Callable
 
 from pymavlink.dialects.v10 import ardupilotmega as mav1
 from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+from sim.sitl.link import Packer
 
 KINDS = ("random", "truncated", "bitflip", "valid_v1", "valid_v2")
 _SPECIAL_FLOATS = (0.0, -0.0, float("nan"), float("inf"), -float("inf"), 3.4e38, -3.4e38)
@@ -140,3 +144,60 @@ def _random_value(r: random.Random, ftype: str, length: int):
         return r.randrange(-(1 << (bits - 1)), 1 << (bits - 1))
 
     return [one() for _ in range(length)] if length else one()
+
+
+# ---------------------------------------------------------------------- templates
+def pilot_templates(pilot: tuple[int, int]) -> list[bytes]:
+    """Frames as a pilot (system, component) sends them: to mutate into a SITL's junk."""
+    pk = Packer(*pilot)
+    m = pk.mav
+    sp = m.set_position_target_local_ned_encode(1000, 1, 1, 1, 0xDC7, 0, 0, 0, 0.5, 0, 0, 0, 0, 0, 0, 0)
+    return [
+        pk.pack(m.heartbeat_encode(18, 8, 0, 0, 4)),
+        pk.pack(sp),
+        pk.pack(m.timesync_encode(123456789, 1_000_000_000)),
+        pk.pack(m.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)),
+    ]
+
+
+def sitl_templates(sitl: tuple[int, int], pilot: tuple[int, int]) -> list[bytes]:
+    """Frames as the SITL sends them to ``pilot``: to mutate into a pilot's junk."""
+    pk = Packer(*sitl)
+    m = pk.mav
+    return [
+        pk.pack(m.heartbeat_encode(2, 12, 129, 6 << 16, 4)),
+        pk.pack(m.local_position_ned_encode(1000, 1.0, 2.0, -2.0, 0.1, 0.2, 0.0)),
+        pk.pack(m.named_value_float_encode(1000, b"ODOR", 12.5)),
+        pk.pack(m.timesync_encode(0, 1_000_000_000)),
+        pk.pack(m.command_ack_encode(176, 0, 0, 0, *pilot)),
+    ]
+
+
+def unsigned_commands(pilot: tuple[int, int], seed: int) -> Callable[[], bytes]:
+    """Unsigned (MAVLink 2 and 1) and wrongly signed commands that a signed SITL must
+    reject, sent as ``pilot`` itself and as a ground station: each one the SITL would obey
+    if it were validly signed (force disarm, land, return, a mode, a setpoint, a
+    parameter)."""
+    rng = random.Random(seed)
+    wrong = hashlib.sha256(b"not the key").digest()
+    packers = [Packer(*pilot), Packer(255, 190), Packer(*pilot, signing_key=wrong, link_id=3)]
+
+    def make() -> bytes:
+        p = rng.choice(packers)
+        m = p.mav
+        msgs = [
+            m.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0),  # force disarm
+            m.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0),  # land
+            m.command_long_encode(1, 1, 20, 0, 0, 0, 0, 0, 0, 0, 0),  # return to launch
+            m.command_long_encode(1, 1, 176, 0, 1, 4, 3, 0, 0, 0, 0),  # DO_SET_MODE hold
+            m.command_int_encode(1, 1, 0, 21, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+            m.set_position_target_local_ned_encode(0, 1, 1, 1, 0xDC7, 0, 0, 0, 3, -3, -1, 0, 0, 0, 0, 0),
+            m.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", 0.2, 9),
+            m.set_mode_encode(1, 1, 5 << 16),
+        ]
+        msg = rng.choice(msgs)
+        if rng.random() < 0.2 and m.signing.secret_key is None:
+            return bytes(msg.pack(m, force_mavlink1=True))  # MAVLink 1: cannot be signed
+        return p.pack(msg)
+
+    return make
