@@ -129,3 +129,30 @@ def test_codec_counts_frames_lost_per_sender_by_sequence_number():
         assert ep_codec.codec.source_stats() == {"245:191": {"frames": 27, "lost": 3}}
     finally:
         ep_codec.close()
+
+
+def test_each_lockstep_stretch_without_the_client_is_a_truth_event():
+    # The soak counts flights that are not a function of the seed alone: where the SITL ran
+    # on at 1x because the client was silent for LOCKSTEP_IDLE_S (a starved pilot).
+    from sim.sitl.runner import LOCKSTEP_LEAD_MS, Runner
+
+    h = Harness()
+    fake = _Clock()
+
+    def clock() -> float:
+        fake.t += 0.05
+        return fake.t
+
+    runner = Runner(h.ap, ["udpin:127.0.0.1:0"], lockstep=True, duration_s=2.0, clock=clock)
+    client = _udp()
+    try:
+        port = runner.endpoints[0].sock.getsockname()[1]
+        pk = Packer(245, 191)
+        client.sendto(pk.pack(pk.mav.heartbeat_encode(18, 8, 0, 0, 4)), ("127.0.0.1", port))
+        final = runner.run()  # the client never echoes: one stretch, from 0.1 s to the end
+    finally:
+        runner.close()
+        client.close()
+    assert final["t_s"] >= 2.0 - 1e-9 and final["link"]["lockstep_idle"] > 0
+    (ev,) = h.events("lockstep_idle")
+    assert abs(ev["t_s"] - LOCKSTEP_LEAD_MS / 1000) < 1e-9  # where it waited for the first echo

@@ -51,7 +51,8 @@ SITL_ID = (1, 1)
 FLIGHT_FIELDS = (
     "phase", "autopilot", "seed", "outcome", "reason", "t_s", "failsafes", "pilot_frames",
     "pilot_lost", "sitl_frames_from_pilot", "sitl_lost", "junk_to_sitl", "junk_to_pilot",
-    "unsigned_sent", "rx_rejected_signature", "sitl_exit", "crash", "wall_s",
+    "unsigned_sent", "rx_rejected_signature", "lockstep_idle", "idle_first_t_s", "pilot_end_t_s",
+    "closest_approach_m", "sitl_exit", "crash", "wall_s",
 )  # fmt: skip
 
 
@@ -211,7 +212,12 @@ def fly_lockstep(
         "sitl_lost": from_pilot["lost"],
         "sitl_bad_frames": link.get("rx_bad_frames", 0),
         "rx_rejected_signature": link.get("rx_rejected_signature", 0),
+        # Steps the SITL ran at 1x without the pilot's echoes (a pilot starved > 1 s wall):
+        # where the first stretch began, and when the pilot's mission ended.
         "lockstep_idle": link.get("lockstep_idle", 0),
+        "idle_first_t_s": next((e["t_s"] for e in events if e["event"] == "lockstep_idle"), None),
+        "pilot_end_t_s": res.summary["times_s"]["end"] if res else None,
+        "closest_approach_m": final.get("closest_approach_m"),
         "sitl_exit": rc,
         "crash": crash,
         "wall_s": round(time.monotonic() - w0, 2),
@@ -224,6 +230,11 @@ def fly_lockstep(
         ).hexdigest(),
         "injector": injector,
     }
+
+
+def _median(xs: list) -> float | None:
+    v = sorted(x for x in xs if x is not None)
+    return None if not v else (v[len(v) // 2] + v[(len(v) - 1) // 2]) / 2
 
 
 def _same_flight(a: dict, b: dict) -> bool:
@@ -372,10 +383,17 @@ class Soak:
             "arrived": arrived,
             "valid_frames_lost": sum(r["pilot_lost"] + r["sitl_lost"] for r in recs),
             "lockstep_idle_steps": sum(r["lockstep_idle"] for r in recs),
+            # Flights not a function of the seed alone (an idle stretch before the mission end).
+            "idle_during_flight": sum(
+                r["idle_first_t_s"] is not None and r["idle_first_t_s"] < (r["pilot_end_t_s"] or 0.0)
+                for r in recs
+            ),
+            "closest_approach_m_median": _median([r["closest_approach_m"] for r in recs]),
             "ok": not bad and not injected,
         }
+        idle = fig["idle_during_flight"]
         self._phase("flights", fig, f"{cfg.flights} flights, {len(bad)} with an uninjected failsafe, "
-                    f"{arrived} arrived")  # fmt: skip
+                    f"{arrived} arrived, {idle} with a lockstep idle stretch")  # fmt: skip
         return fig
 
     def signing(self) -> dict:

@@ -180,6 +180,7 @@ class Runner:
         sim0_us = ap.t_us
         blocked_since: float | None = None
         idle_base_us = 0
+        idle_reported = False  # the current stretch without echoes has its truth event
         try:
             while not self._done():
                 now = self.clock()
@@ -193,6 +194,7 @@ class Runner:
                     bound_us = self.newest_echo_ms * 1000 + self.lead_us
                     if ap.t_us + step_us <= bound_us:
                         blocked_since = None
+                        idle_reported = False
                     else:
                         if blocked_since is None:
                             blocked_since, idle_base_us = now, ap.t_us
@@ -201,6 +203,11 @@ class Runner:
                             bound_us = max(bound_us, idle_base_us + int(idle_s * 1e6))
                     if ap.t_us + step_us <= bound_us:
                         if blocked_since is not None:
+                            if not idle_reported:
+                                # Each stretch run without the client is named in the truth:
+                                # the flight is not a function of the seed alone there.
+                                ap.out.event("lockstep_idle", newest_echo_ms=self.newest_echo_ms)
+                                idle_reported = True
                             self.counters["lockstep_idle"] += 1
                         ap.step()
                         self._flush()
