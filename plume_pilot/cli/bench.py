@@ -71,7 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _register_soak(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group(
         "robustness soak (--soak; issue 11)",
-        "Lockstep SITL flights only (nothing depends on load): junk datagrams into the SITL and "
+        "Lockstep SITL flights (a seeded flight is the same flight whatever the load; a stretch "
+        "where the SITL ran on without the pilot is reported): junk datagrams into the SITL and "
         "the pilot during a flight against the same flight without junk; consecutive flights "
         "without a failsafe; unsigned commands against a signed SITL. Writes --out/soak.json "
         "(after each phase) and --out/flights.csv (per flight); exits 1 if a figure fails.",
