@@ -251,3 +251,27 @@ def test_report_draws_without_pyplot_a_backend_or_the_runner() -> None:
         [sys.executable, "-c", _NO_BACKEND, json.dumps(s)], capture_output=True, text=True, timeout=120
     )
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+def test_every_group_table_sets_each_group_beside_its_baseline() -> None:
+    """A two-key sensitivity sweep: one row per group, its swept values, each radius's
+    success / baseline / gain [interval], and the start region it used."""
+    s = _summary("plume.release_period_s", [(0.5, 0.40, 0.03), (1.0, 0.30, 0.03)], radii=(0.15, 0.25))
+    s["config"]["experiment"]["sweep"] = {
+        "plume.release_period_s": [0.5, 1.0],
+        report.TI_KEY: [0.15],
+    }
+    for e in s["groups"]:
+        e["params"][report.TI_KEY] = 0.15
+        e.update(baseline_success_rate=0.25, gain_over_baseline=e["success_rate"] - 0.25)
+        e["gain_ci95"] = [e["gain_over_baseline"] - 0.02, e["gain_over_baseline"] + 0.02]
+    s["virtual_plumes"] = {"0": {"half_width_m": [0.1, 0.2, 0.3, 0.4, 0.5]}}
+    s["config"]["experiment"]["start"] = {"x_min_m": 6.0, "x_max_m": 20.0}
+    rep = report.reproduction_md({"rp": s}, [])
+    assert "## Every group of `rp`" in rep
+    assert "| release_period_s | turbulence_intensity | R = 0.15 m | R = 0.25 m |" in rep
+    row0 = next(line for line in rep.splitlines() if line.startswith("| 0.5 | 0.15 |"))
+    assert "0.400 / 0.250 / +0.150 [+0.130, +0.170]" in row0
+    assert "| 0.10 / 0.30 / 0.50 |" in row0  # first / middle / last station
+    row1 = next(line for line in rep.splitlines() if line.startswith("| 1.0 | 0.15 |"))
+    assert "0.300 / 0.250 / +0.050 [+0.030, +0.070]" in row1 and "| - |" in row1

@@ -104,6 +104,8 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
             lines.append(
                 f"| {x:g} | " + " | ".join(cells) + f" | {e['n_flights']} | {e['n_never_started']} |"
             )
+    for name, s in summaries.items():
+        lines += group_table(name, s)
     lines += [
         "",
         "## The paper's conclusions, measured",
@@ -124,6 +126,73 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
         ]
     lines += ["", "## Figures", ""] + [f"- [{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
+
+
+def _gain_cell(e: dict) -> str:
+    if e["success_rate"] is None:
+        return "-"
+    if e.get("gain_over_baseline") is None:
+        return f"{e['success_rate']:.3f} / - / -"
+    lo, hi = e["gain_ci95"]
+    return (
+        f"{e['success_rate']:.3f} / {e['baseline_success_rate']:.3f} / "
+        f"{e['gain_over_baseline']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+    )
+
+
+def _plume_cell(s: dict, group: int) -> str:
+    """The measured virtual plume's half width at the first, middle and last station, or the
+    fixed half width the starts were drawn within."""
+    vp = (s.get("virtual_plumes") or {}).get(str(group))
+    if vp:
+        hw = vp["half_width_m"]
+        return " / ".join(f"{hw[i]:.2f}" for i in (0, len(hw) // 2, len(hw) - 1))
+    fixed = s["config"]["experiment"].get("start", {}).get("y_half_width_m")
+    return f"fixed ±{fixed:g}" if fixed is not None else "-"
+
+
+def group_table(name: str, s: dict) -> list[str]:
+    """Every group of one experiment: its swept values, success / straight-upwind baseline /
+    gain [95 % bootstrap over fields] per radius, starts, and the start region's width --
+    the table a sensitivity file is read from."""
+    sweep = list(s["config"]["experiment"]["sweep"])
+    radii = list(s["config"]["experiment"]["radii_m"])
+    by_group: dict[int, dict[float, dict]] = {}
+    for e in s["groups"]:
+        by_group.setdefault(e["group"], {})[e["radius_m"]] = e
+    if not by_group:
+        return []
+    keys = sweep or sorted({k for g in by_group.values() for e in g.values() for k in e["params"]})
+    lines = [
+        "",
+        f"## Every group of `{name}`",
+        "",
+        "Each radius: success / straight-upwind baseline / gain [95 % interval, bootstrap over fields], "
+        "over started flights. Start half width: the measured virtual plume at the first / middle / "
+        "last station of the start region (m), or the fixed band.",
+        "",
+        "| "
+        + " | ".join(k.split(".")[-1] for k in keys)
+        + " | "
+        + " | ".join(f"R = {r:g} m" for r in radii)
+        + " | started | never started | start half width (m) | counter-turns | search cycles |",
+        "|" + "---|" * (len(keys) + len(radii) + 5),
+    ]
+    for g in sorted(by_group):
+        es = by_group[g]
+        first = es[radii[0]] if radii[0] in es else next(iter(es.values()))
+        big = es.get(max(radii), first)
+        vals = [str(first["params"].get(k, "ref" if first.get("reference") else "-")) for k in keys]
+        m = big["metrics"]
+        lines.append(
+            "| "
+            + " | ".join(vals)
+            + " | "
+            + " | ".join(_gain_cell(es[r]) if r in es else "-" for r in radii)
+            + f" | {first['n_flights']} | {first['n_never_started']} | {_plume_cell(s, g)} | "
+            + f"{fmt(m['counter_turns']['mean'], 1)} | {fmt(m['search_cycles']['mean'], 1)} |"
+        )
+    return lines
 
 
 # -- entry points ------------------------------------------------------------------------------
