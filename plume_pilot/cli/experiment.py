@@ -39,6 +39,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run the batches on the Dask cluster whose scheduler is at ADDR (tcp://HOST:8786; "
         "needs the dask extra); default: local worker processes. Results are the same bytes",
     )
+    p.add_argument(
+        "--plume-stats",
+        action="store_true",
+        help="fly nothing: measure each group's world instead (virtual plume half width, and on the "
+        "axis at 2/5/10/20 m the share of time odour is detected and the median detection episode) "
+        "into DIR/plume_stats.{md,csv,json}",
+    )
     p.set_defaults(func=run)
 
 
@@ -87,6 +94,18 @@ def run(args: argparse.Namespace) -> int:
                 f"{spec.fliers_per_field} fliers -> {d}",
                 file=sys.stderr,
             )
+            if args.plume_stats:
+                from plume_pilot.experiment.plume_stats import write_plume_stats
+
+                write_plume_stats(
+                    d,
+                    spec,
+                    groups,
+                    spec.seed if args.seed is None else args.seed,
+                    progress=lambda m: print(m, file=sys.stderr, flush=True),
+                )
+                dirs.append(d)
+                continue
             run_experiment(
                 spec, groups, d, workers=args.workers, seed=args.seed, resume=args.resume, backend=backend
             )
@@ -108,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if backend is not None:
             backend.close()
-    if len(dirs) > 1:
+    if len(dirs) > 1 and not args.plume_stats:
         report.write_combined(out, dirs)
     print(f"done: {out}", file=sys.stderr)
     return 0
