@@ -1,6 +1,8 @@
 """End to end against the bundled SITL (PX4 and ArduPilot flavours), judged by the SITL's
-ground truth, not by the pilot's own word. Each test starts the SITL as a subprocess on a
-free loopback port at a high speed factor and stops it; faults come from the scenario's
+ground truth, not by the pilot's own word. Each test starts a lockstep SITL through the
+package's pytest plugin (the ``sitl_factory`` fixture: a free loopback port, stopped after
+the test) and flies against it with :func:`plume_pilot.testing.fly_against_sitl`, so a
+loaded machine slows a flight down but never changes it; faults come from the scenario's
 ``faults:``. Short scenarios keep these fast."""
 
 from __future__ import annotations
@@ -13,7 +15,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import pytest
@@ -22,16 +23,14 @@ from pymavlink import mavutil
 
 from plume_pilot import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
-from plume_pilot.flight import fly_mission
-from plume_pilot.mission import load_mission
-from plume_pilot.vehicle.mavlink import MavlinkVehicle
+from plume_pilot.mission import MissionRunner, load_mission
+from plume_pilot.testing import fly_against_sitl
 from sim.plume import reference_threshold
-from sim.sitl.process import ROOT, SitlProcess, read_truth
+from sim.sitl.process import ROOT
 from sim.sitl.scenario import Scenario
 
-SPEED = 20.0
-# Backstop: the SITL exits by itself after this much sim time (10-20 s wall); the search
-# to arrival gets the demo mission's whole max_mission_time_s (400 s) and a margin.
+# Backstop: the SITL exits by itself after this much sim time; the search to arrival gets
+# the demo mission's whole max_mission_time_s (400 s) and a margin.
 DURATION_S = 200.0
 SEARCH_DURATION_S = 450.0
 
@@ -62,7 +61,17 @@ def write_files(tmp: Path, scenario: dict | None = None, mission: dict | None = 
     return sp, mp
 
 
+class _Result:
+    """What the tests read of a flight: the summary (``summary.json``'s), or for a scripted
+    runner the runner's result as a summary's outcome and exit code."""
+
+    def __init__(self, report) -> None:
+        r = report.result
+        self.summary = report.summary or {"outcome": r.outcome.value, "exit_code": r.exit_code}
+
+
 def fly(
+    sitl_factory,
     tmp: Path,
     *,
     scenario=None,
@@ -70,37 +79,27 @@ def fly(
     autopilot="px4",
     seed=0,
     stop_at_s=None,
-    speed=SPEED,
     duration_s=DURATION_S,
 ):
+    """Fly the mission against a lockstep SITL of the scenario; logs (trajectory.csv,
+    summary.json, flight.tlog) in ``tmp``. ``stop_at_s``: the in-process Ctrl-C at that
+    vehicle time (the runner's stop(), from its own sample stream: exact in lockstep)."""
     sp, mp = write_files(tmp, scenario, mission)
-    m = load_mission(mp)
-    truth = tmp / "truth.jsonl"
-    vehicle = MavlinkVehicle("udpin:127.0.0.1:0", tlog=tmp / "flight.tlog")
-    port = vehicle.open()
-    stop = threading.Event()
+    sitl = sitl_factory(sp, autopilot=autopilot, seed=seed, duration_s=duration_s)
+    runner = None
     if stop_at_s is not None:
 
-        def trigger() -> None:  # the in-process Ctrl-C, at a vehicle time
-            while not stop.wait(0.01):
-                if vehicle.telemetry().t_s >= stop_at_s:
-                    stop.set()
+        def runner(m, vehicle):
+            def on_sample(s) -> None:
+                if s.t_s >= stop_at_s:
+                    r.stop()
 
-        threading.Thread(target=trigger, daemon=True).start()
-    with SitlProcess(
-        sp,
-        port,
-        speed=speed,
-        autopilot=autopilot,
-        seed=seed,
-        truth=truth,
-        log=tmp / "sitl.log",
-        duration_s=duration_s,
-    ):
-        res = fly_mission(m, vehicle, tmp, quiet=True, stop_event=stop if stop_at_s is not None else None)
-    states, events, final = read_truth(truth)
-    assert final is not None, (tmp / "sitl.log").read_text()
-    return res, states, events, final
+            r = MissionRunner(m, vehicle, on_sample=on_sample, on_event=lambda t, text: None)
+            return r
+
+    report = fly_against_sitl(load_mission(mp), sitl, log_dir=tmp, runner=runner)
+    assert report.final is not None, sitl.log_path.read_text()
+    return _Result(report), report.truth_states, report.truth_events, report.final
 
 
 def ev(events, name, **match):
@@ -116,11 +115,9 @@ def closest_during(states, t_end_s) -> float:
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_reaches_source(tmp_path, autopilot):
-    # The long flight at 10x: at 20x a 50 ms stall of a loaded machine (the SITL then
-    # catches up in a burst) is a whole second of vehicle time without setpoints.
+def test_reaches_source(sitl_factory, tmp_path, autopilot):
     res, states, events, final = fly(
-        tmp_path, autopilot=autopilot, seed=3, speed=10.0, duration_s=SEARCH_DURATION_S
+        sitl_factory, tmp_path, autopilot=autopilot, seed=3, duration_s=SEARCH_DURATION_S
     )
     s = res.summary
     assert s["outcome"] == "arrived", s["reason"]
@@ -167,8 +164,9 @@ def test_reaches_source(tmp_path, autopilot):
     assert saved["outcome"] == "arrived" and saved["exit_code"] == 0
 
 
-def test_odour_silent(tmp_path):
+def test_odour_silent(sitl_factory, tmp_path):
     res, states, events, final = fly(
+        sitl_factory,
         tmp_path,
         scenario={"faults": {"odour_silent_after_s": 12.0}},
         mission={
@@ -185,8 +183,9 @@ def test_odour_silent(tmp_path):
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_wind_missing_holds(tmp_path, autopilot):
+def test_wind_missing_holds(sitl_factory, tmp_path, autopilot):
     res, states, events, final = fly(
+        sitl_factory,
         tmp_path,
         autopilot=autopilot,
         scenario={"faults": {"wind_silent_after_s": 10.0}},
@@ -202,8 +201,9 @@ def test_wind_missing_holds(tmp_path, autopilot):
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_link_drop_and_restore(tmp_path, autopilot):
+def test_link_drop_and_restore(sitl_factory, tmp_path, autopilot):
     res, states, events, final = fly(
+        sitl_factory,
         tmp_path,
         autopilot=autopilot,
         scenario={"faults": {"link_drop": {"start_s": 12.0, "duration_s": 5.0}}},
@@ -226,9 +226,9 @@ def test_link_drop_and_restore(tmp_path, autopilot):
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_offboard_refused(tmp_path, autopilot):
+def test_offboard_refused(sitl_factory, tmp_path, autopilot):
     res, states, events, final = fly(
-        tmp_path, autopilot=autopilot, scenario={"faults": {"refuse_offboard": True}}
+        sitl_factory, tmp_path, autopilot=autopilot, scenario={"faults": {"refuse_offboard": True}}
     )
     s = res.summary
     assert s["exit_code"] == 3 and s["outcome"] in ("command_rejected", "arming_denied")
@@ -236,16 +236,19 @@ def test_offboard_refused(tmp_path, autopilot):
     assert not ev(events, "armed") or not ev(events, "mode_change", cause="command")
 
 
-def test_arming_denied(tmp_path):
-    res, states, events, final = fly(tmp_path, scenario={"faults": {"deny_arming": True}})
+def test_arming_denied(sitl_factory, tmp_path):
+    res, states, events, final = fly(sitl_factory, tmp_path, scenario={"faults": {"deny_arming": True}})
     assert res.summary["outcome"] == "arming_denied" and res.summary["exit_code"] == 3
     assert not ev(events, "armed") and not ev(events, "liftoff")
 
 
 @pytest.mark.parametrize("autopilot,mode", [("px4", "POSCTL"), ("ardupilot", "LOITER")])
-def test_mode_taken_over(tmp_path, autopilot, mode):
+def test_mode_taken_over(sitl_factory, tmp_path, autopilot, mode):
     res, states, events, final = fly(
-        tmp_path, autopilot=autopilot, scenario={"faults": {"mode_takeover": {"at_s": 14.0, "mode": mode}}}
+        sitl_factory,
+        tmp_path,
+        autopilot=autopilot,
+        scenario={"faults": {"mode_takeover": {"at_s": 14.0, "mode": mode}}},
     )
     s = res.summary
     assert s["outcome"] == "mode_changed" and s["exit_code"] == 1
@@ -260,13 +263,14 @@ def test_mode_taken_over(tmp_path, autopilot, mode):
     assert final["armed"] and not final["landed"]  # still flying, in the RC pilot's hands
 
 
-def test_geofence_breach(tmp_path):
+def test_geofence_breach(sitl_factory, tmp_path):
     # The fence is centred 2.5 m downwind (east) of the start, so its edge is 0.5 m upwind of
     # the vehicle: the navigator's first upwind surge (or any cast) flies into it. Setpoints
     # are clamped at the fence, but with no margin and an abrupt clamp the vehicle's inertia
     # carries it out: a breach -> land. (A transit beyond the fence is refused before take-off.)
     centre = (SCENARIO["vehicle_start_ned_m"][0], SCENARIO["vehicle_start_ned_m"][1] + 2.5)
     res, states, events, final = fly(
+        sitl_factory,
         tmp_path,
         mission={
             "geofence": {
@@ -297,8 +301,9 @@ def test_geofence_breach(tmp_path):
     assert 2.8 < max(r) < 3.5
 
 
-def test_low_battery_returns(tmp_path):
+def test_low_battery_returns(sitl_factory, tmp_path):
     res, states, events, final = fly(
+        sitl_factory,
         tmp_path,
         scenario={"battery": {"start_pct": 45.0, "drain_pct_per_s": 1.0, "low_pct": 20.0}},
         mission={"battery": {"low_pct": 35.0, "action": "rtl"}},
@@ -309,8 +314,8 @@ def test_low_battery_returns(tmp_path):
     assert s["times_s"]["end"] < 15.0
 
 
-def test_stop_in_process_holds(tmp_path):
-    res, states, events, final = fly(tmp_path, stop_at_s=12.0)
+def test_stop_in_process_holds(sitl_factory, tmp_path):
+    res, states, events, final = fly(sitl_factory, tmp_path, stop_at_s=12.0)
     s = res.summary
     assert s["outcome"] == "interrupted" and s["exit_code"] == 130
     assert ev(events, "mode_change", to="AUTO.LOITER", cause="command")
@@ -318,14 +323,11 @@ def test_stop_in_process_holds(tmp_path):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_ctrl_c_cli(tmp_path, sig):
-    """``plume-pilot fly`` as a subprocess, SIGINT (Ctrl-C) or SIGTERM (a service manager)
-    once it flies offboard: hold, exit 130, logs written."""
+def test_ctrl_c_cli(sitl_factory, tmp_path, sig):
+    """``plume-pilot fly --lockstep`` as a subprocess against a lockstep SITL, SIGINT (Ctrl-C)
+    or SIGTERM (a service manager) once it flies offboard: hold, exit 130, logs written."""
     sp, mp = write_files(tmp_path)
-    sock_probe = MavlinkVehicle("udpin:127.0.0.1:0")
-    port = sock_probe.open()
-    sock_probe.close()  # a free port for the pilot to bind
-    truth = tmp_path / "truth.jsonl"
+    sitl = sitl_factory(sp, duration_s=DURATION_S)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     fly_p = subprocess.Popen(
         [
@@ -334,7 +336,8 @@ def test_ctrl_c_cli(tmp_path, sig):
             "plume_pilot.cli",
             "fly",
             "--connect",
-            f"udpin://127.0.0.1:{port}",
+            sitl.url,
+            "--lockstep",
             "--mission",
             str(mp),
             "--log",
@@ -348,23 +351,21 @@ def test_ctrl_c_cli(tmp_path, sig):
     )
     lines = []
     try:
-        with SitlProcess(
-            sp, port, speed=SPEED, truth=truth, log=tmp_path / "sitl.log", duration_s=DURATION_S
-        ):
-            for line in fly_p.stderr:
-                lines.append(line)
-                if "offboard control" in line:
-                    break
-            fly_p.send_signal(sig)
-            out, err = fly_p.communicate(timeout=60)
+        for line in fly_p.stderr:
+            lines.append(line)
+            if "offboard control" in line:
+                break
+        fly_p.send_signal(sig)
+        out, err = fly_p.communicate(timeout=60)
     finally:
         if fly_p.poll() is None:
             fly_p.kill()
             fly_p.wait()
+        sitl.stop()
     assert fly_p.returncode == 130, "".join(lines) + err
     assert "interrupted" in out
-    states, events, final = read_truth(truth)
-    assert ev(events, "mode_change", to="AUTO.LOITER", cause="command")
+    truth = sitl.truth()
+    assert ev(truth.events, "mode_change", to="AUTO.LOITER", cause="command")
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["outcome"] == "interrupted"
     log = mavutil.mavlink_connection(str(tmp_path / "log" / "flight.tlog"))

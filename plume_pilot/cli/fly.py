@@ -62,6 +62,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=15.0, help="connection timeout, s")
     p.add_argument("--quiet", action="store_true", help="no status lines")
     p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the autopilot is the bundled SITL in lockstep (plume-pilot sitl --lockstep): "
+        "consume its vehicle time in order, so it waits for the pilot",
+    )
+    p.add_argument(
         "--signing-key",
         default=None,
         metavar="KEY",
@@ -122,7 +128,7 @@ def run_fly(args: argparse.Namespace) -> int:
     # signing_key only when asked: a backend without signing still flies unsigned.
     signing = {"signing_key": key} if key is not None else {}
     try:
-        vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog", **signing)
+        vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog", lockstep=args.lockstep, **signing)
     except BaseException:
         if source is not None:
             source.close()
