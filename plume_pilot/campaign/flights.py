@@ -299,13 +299,14 @@ def fly_ideal(flight: Flight, arrival_radius_m: float, *, upwind: bool = False) 
         runner.plume.navigator = runner.navigator = nav
     vehicle.connect()
     result = runner.run()
-    est = runner.peak_odour_ned_m
+    # The pilot's estimate, as the full loop's summary.json has it (the arrival rule's).
+    est = runner.source_estimate
     summary = {
         "outcome": result.outcome.value,
         "reason": result.reason,
         "failsafes": list(result.failsafes),
         "times_s": {"end": result.t_end_s},
-        "source_estimate": {"ned_m": list(est) if est else None},
+        "source_estimate": None if est is None else est.as_dict(),
     }
     rec = verdict(
         summary, vehicle.states, vehicle.truth.final(vehicle.t_s), flight.scenario, arrival_radius_m
