@@ -94,6 +94,28 @@ def transit_velocity(
     return (dn * s, de * s), dist
 
 
+def line_hold_velocity(
+    pos_ne_m: tuple[float, float],
+    vel_ne_m_s: tuple[float, float],
+    anchor_ne_m: tuple[float, float],
+    gain_per_s: float,
+    max_m_s: float,
+) -> tuple[float, float]:
+    """``vel_ne_m_s`` plus a correction back onto the line through ``anchor_ne_m`` along it:
+    the offset across the line times ``gain_per_s``, at most ``max_m_s``."""
+    speed = math.hypot(*vel_ne_m_s)
+    if speed < 1e-9:
+        return vel_ne_m_s
+    dn, de = vel_ne_m_s[0] / speed, vel_ne_m_s[1] / speed
+    rn, re = pos_ne_m[0] - anchor_ne_m[0], pos_ne_m[1] - anchor_ne_m[1]
+    along = rn * dn + re * de
+    cn, ce = -gain_per_s * (rn - along * dn), -gain_per_s * (re - along * de)
+    c = math.hypot(cn, ce)
+    if c > max_m_s:
+        cn, ce = cn * max_m_s / c, ce * max_m_s / c
+    return (vel_ne_m_s[0] + cn, vel_ne_m_s[1] + ce)
+
+
 # Arming refusals that retrying can never cure: the autopilot does not support the command
 # (or its parameters, or this message type). Every other refusal is retried until
 # failsafes.arm_timeout_s, because the autopilots report refusals that clear by themselves

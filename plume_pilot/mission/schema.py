@@ -61,8 +61,17 @@ class StrategyConfig:
     # Navigator step rate, Hz of vehicle time (detections are sampled at this rate).
     step_hz: float = 10.0
     seed: int = 0
+    # Surge line hold: while the navigator flies upwind (in a puff, surging), the part of
+    # the vehicle's offset from the line through the newest detection (along the command)
+    # that lies across it is flown back at this gain (1/s), at most line_hold_max_m_s. A
+    # real autopilot's velocity lag carries the vehicle on across a thin plume after the
+    # crossing a cast ended with; 0 flies the navigator's command as it is.
+    line_hold_gain_per_s: float = 0.0
+    line_hold_max_m_s: float = 0.5
 
     def __post_init__(self) -> None:
+        check_positive("line_hold_gain_per_s", self.line_hold_gain_per_s, allow_zero=True)
+        check_positive("line_hold_max_m_s", self.line_hold_max_m_s)
         check_positive("step_hz", self.step_hz)
         check_range("step_hz", self.step_hz, 0.0, 50.0)
         check_int("seed", self.seed, 0)
@@ -105,9 +114,15 @@ class Arrival:
     goto_speed_m_s: float = 0.5
     goto_tolerance_m: float = 0.3
     goto_timeout_s: float = 60.0
+    # A "lost" exit (no odour for lost_s) counts as leaving the plume upwind once the
+    # vehicle has flown this far upwind of the newest detection meanwhile (None: only the
+    # leash's exits do). A long leash is rarely reached by the navigator's slow casts.
+    upwind_exit_m: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
+        if self.upwind_exit_m is not None:
+            check_positive("upwind_exit_m", self.upwind_exit_m)
         for n in (
             "max_upwind_of_last_detection_m",
             "return_m",

@@ -13,11 +13,14 @@ import numpy as np
 
 from plume_pilot.detector import OdourDetector
 from plume_pilot.mission.outcome import MissionEnd, Outcome
-from plume_pilot.mission.rules import PlumeLostRule
+from plume_pilot.mission.rules import PlumeLostRule, line_hold_velocity
 from plume_pilot.mission.schema import Action, Mission
 from plume_pilot.mission.source import ArrivalPhase, ArrivalRule, SourceEstimate
 from plume_pilot.navigation import Navigator, Phase
 from plume_pilot.vehicle.base import Telemetry, Vehicle
+
+# The navigator's phases that fly upwind (the line hold applies to them).
+_UPWIND = (Phase.IN_PUFF, Phase.SURGE)
 
 
 class PlumeSearch:
@@ -48,6 +51,7 @@ class PlumeSearch:
         self.peak_odour_ned_m: tuple[float, float, float] | None = None
         self.nav_phase = Phase.WAIT
         self.peak: float | None = None  # the reading the last detection decision used
+        self._line_anchor: tuple[float, float] | None = None  # the newest detection (north, east)
 
     @property
     def wide_casting(self) -> bool:
@@ -60,11 +64,17 @@ class PlumeSearch:
         before = self.arrival.phase
         peak, detected = self.sense(tel, t_prev_s)
         vn, ve = self.navigate(t, detected, wind)
+        pos = (tel.position_ned_m[0], tel.position_ned_m[1])
         if detected:
             self._on_detection(tel, peak)
+            self._line_anchor = pos
+        s = self.mission.strategy
+        if s.line_hold_gain_per_s > 0 and self._line_anchor is not None and self.nav_phase in _UPWIND:
+            vn, ve = line_hold_velocity(
+                pos, (vn, ve), self._line_anchor, s.line_hold_gain_per_s, s.line_hold_max_m_s
+            )
         if self.arrival.phase is not ArrivalPhase.GOTO:
             self._check_plume_lost(t)
-        pos = (tel.position_ned_m[0], tel.position_ned_m[1])
         if self.wide_casting:
             self.arrival.frame.update(t, wind)
             vn, ve = self._wide_cast(t, wind)

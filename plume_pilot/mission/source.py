@@ -184,6 +184,8 @@ class ArrivalRule:
         self._arrived = False
         self._t_last_s: float | None = None
         self._misses = 0  # returns in a row that met no odour
+        # How far upwind of the newest detection the vehicle has been since it (m).
+        self.upwind_since_detection_m = 0.0
 
     def on_detection(self, t_s: float, ne_m: Vec2, reading: float) -> None:
         if self.phase is ArrivalPhase.GOTO:
@@ -193,6 +195,7 @@ class ArrivalRule:
             self._misses = 0
             self._set(ArrivalPhase.TRACK, t_s)
         self._t_last_s = t_s
+        self.upwind_since_detection_m = 0.0
         self.edge.add(ne_m, reading)
 
     def estimate(self) -> SourceEstimate | None:
@@ -251,13 +254,17 @@ class ArrivalRule:
             pos_ne_m, nav_vel_ne_m_s, self.edge.last_ne_m, u, c.max_upwind_of_last_detection_m
         )
         if self.phase is ArrivalPhase.TRACK:
+            last = self.edge.last_ne_m
+            ahead = self.frame.along_m(last) - self.frame.along_m(pos_ne_m)
+            self.upwind_since_detection_m = max(self.upwind_since_detection_m, ahead)
             lost = (
                 self.edge.strongest >= c.odour_level
                 and t_s - max(self._t_last_s or t_s, self._t_phase_s) >= c.lost_s
             )
             if not (self.leashed or lost):
                 return vel
-            self._exit(t_s, upwind=self.leashed)
+            probed = c.upwind_exit_m is not None and self.upwind_since_detection_m >= c.upwind_exit_m
+            self._exit(t_s, upwind=self.leashed or probed)
             if self.phase is ArrivalPhase.GOTO:
                 return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
         if self.phase is ArrivalPhase.RETURN:
