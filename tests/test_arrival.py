@@ -239,3 +239,42 @@ def test_rule_moves_the_edge_when_a_reentry_reaches_further_upwind():
     assert rule.phase is ArrivalPhase.GOTO and rule.declared is not None
     assert rule.declared.north_m == pytest.approx(14.3) and rule.declared.n_reentries == 3
     assert "re-entered the plume 3x" in rule.reason()
+
+
+def test_line_hold_flies_back_onto_the_line_through_the_detection():
+    from plume_pilot.mission import line_hold_velocity
+
+    # Surging north (upwind) at 0.5 m/s, 0.2 m east of the line through the detection at
+    # (10, 0): the correction points west, gain x offset, and leaves the along-line speed.
+    vn, ve = line_hold_velocity((12.0, 0.2), (0.5, 0.0), (10.0, 0.0), 1.5, 0.5)
+    assert vn == pytest.approx(0.5) and ve == pytest.approx(-0.3)
+    # Capped, and nothing to hold on the line itself or at rest.
+    assert line_hold_velocity((12.0, 2.0), (0.5, 0.0), (10.0, 0.0), 1.5, 0.5)[1] == pytest.approx(-0.5)
+    assert line_hold_velocity((12.0, 0.0), (0.5, 0.0), (10.0, 0.0), 1.5, 0.5) == pytest.approx((0.5, 0.0))
+    assert line_hold_velocity((12.0, 0.3), (0.0, 0.0), (10.0, 0.0), 1.5, 0.5) == (0.0, 0.0)
+
+
+def test_a_lost_exit_far_enough_upwind_counts_as_upwind():
+    # Wind to the south: "upwind" is north. Detections up to 10 m north, then the vehicle
+    # drifts 2.2 m further north (short of the 3.5 m leash) and no odour for lost_s.
+    def run(upwind_exit_m):
+        rule = ArrivalRule(
+            Arrival(
+                odour_level=1.0, max_upwind_of_last_detection_m=3.5, lost_s=5.0, upwind_exit_m=upwind_exit_m
+            )
+        )
+        w, t = (-1.0, 0.0), 0.0
+        for k in range(6):
+            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
+            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
+            t += 1.0
+        n = 10.0
+        while rule.phase is ArrivalPhase.TRACK:
+            n = min(n + 0.05, 12.2)
+            rule.step(t, (n, 0.0), (0.5, 0.0), w)
+            t += 0.1
+        return rule
+
+    assert run(2.0).last_exit_upwind and run(2.0).exits == 1
+    assert not run(None).last_exit_upwind and run(None).exits == 0
+    assert not run(2.5).last_exit_upwind  # it was only 2.2 m upwind of the newest detection

@@ -16,6 +16,7 @@ from plume_pilot.mission.rules import (
     clamp_to_geofence,
     geofence_breached,
     geofence_distance_m,
+    line_hold_velocity,
     transit_velocity,
 )
 from plume_pilot.mission.runner import MissionRunner
@@ -84,6 +85,7 @@ __all__ = [
     "geofence_breached",
     "geofence_distance_m",
     "leash_velocity",
+    "line_hold_velocity",
     "load_mission",
     "mission_from_dict",
     "transit_velocity",
