@@ -11,21 +11,30 @@ strategy:
     alpha_max_deg: 120.0
   step_hz: 10.0
   seed: 0
-# Arrival: upwind of the source there is no odour. Never more than 2.5 m upwind of the
-# newest detection; on leaving the plume upwind, return 2 m downwind of the detections'
-# upwind edge and re-enter; 2 re-entries that do not move the edge upwind (and a reading
-# >= 40, a young puff) declare arrival; the vehicle flies to the estimate and lands there.
-# Parameters tuned on SITL seeds 100-109 (training); reported on held-out seeds 0-19.
+  # The autopilot's velocity lag carries the vehicle on across the plume after a crossing;
+  # near the source the plume is a +-0.1 m line: hold the surges on the line through the
+  # newest detection.
+  line_hold_gain_per_s: 1.5
+# Arrival: upwind of the source there is no odour. Never more than 3.5 m upwind of the
+# newest detection; on leaving the plume upwind (the leash, or no odour for 10 s once 2 m
+# upwind of it), return 2 m downwind of the detections' upwind edge and re-enter; 2
+# re-entries that do not move the edge upwind (and a reading >= 40, a young puff) declare
+# arrival; the vehicle flies to the estimate and lands there.
+# Tuned on full-loop lockstep SITL flights, training seeds 5000-5039
+# (plume-pilot campaign missions/campaign/demo.yaml --seed 5000 --flights 40); reported
+# on held-out seeds (--seed 7000 --flights 100, and the demo's seeds 0-19).
 arrival:
   odour_level: 40.0
-  max_upwind_of_last_detection_m: 2.5
+  max_upwind_of_last_detection_m: 3.5
+  upwind_exit_m: 2.0
   return_m: 2.0
   min_reentries: 2
   lost_s: 10.0
   confirm_m: 1.0
-  # The last puffs are met ~1 m downwind of the source: the median edge of the training
-  # flights (SITL seeds 100-109, this rule with no offset) lay 0.95 m downwind of it.
-  edge_offset_m: 0.9
+  # The last puffs are met downwind of the source: the mean edge of the training flights
+  # (the offset moves the estimate only, not the search) lay 0.81 m downwind of it
+  # (median 0.50; TI 0.05: 2.2).
+  edge_offset_m: 0.8
   goto_tolerance_m: 0.2
 plume_lost: {after_s: 50.0, action: wide_cast}
 max_mission_time_s: 400.0
