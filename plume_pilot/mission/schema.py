@@ -92,7 +92,9 @@ class Arrival:
     detection for ``lost_s`` (the navigator's casts are short near the source) also returns
     downwind. An odour met while returning is a *re-entry*. An upwind exit whose plume
     contact (since the re-entry) reached no further upwind than ``confirm_m`` beyond the
-    edge confirms the edge; one that reached further (upwind or lost exit) moves it.
+    edge confirms the edge; one that reached further (upwind or lost exit) moves it. A lost
+    exit counts as an upwind one once the vehicle had flown ``upwind_exit_m`` upwind of the
+    newest detection (None: never).
     After ``min_reentries`` confirmations in a row, and once a reading >= ``odour_level``
     (young, concentrated puffs, i.e. near the source) was seen, arrival is declared: the
     estimate is the upwind edge moved ``edge_offset_m`` further upwind (the last puffs are

@@ -10,7 +10,8 @@ The parts, each small, in vehicle time (see :class:`plume_pilot.mission.schema.A
 * :class:`UpwindEdge`: the detections' upwind edge per plume *episode* (contact between two
   exits) and the source estimate from it, with an uncertainty.
 * :class:`ArrivalRule`: the state machine: track (navigator, leashed) -> on an upwind exit
-  (or no odour for ``lost_s`` after a strong reading) return downwind to re-enter (and
+  (or no odour for ``lost_s`` after a strong reading; an upwind exit too once the vehicle
+  was ``upwind_exit_m`` upwind of the newest detection) return downwind to re-enter (and
   cast crosswind there if nothing) -> after ``min_reentries`` upwind exits in a row whose
   re-entry did not move the edge upwind (and once a young puff was met), fly to the
   estimate.
