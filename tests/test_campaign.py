@@ -73,6 +73,16 @@ def test_sensor_factors_reach_the_scenario_and_survive_its_yaml(tmp_path):
     assert load_scenario(p) == f.scenario
 
 
+def test_the_mission_is_told_the_sensor_lag_only_when_the_file_says_so(tmp_path):
+    grid = "  odour_lag_s: [0.0, 1.5]\n"
+    told = load_campaign(write_campaign(tmp_path, grid, "mission_knows_sensor_lag: true\n"), flights=2)
+    assert [f.mission.sensor.lag_s for f in told.flights()] == [0.0, 1.5]
+    untold = load_campaign(write_campaign(tmp_path, grid, name="u.yaml"), flights=2)
+    assert [f.mission.sensor.lag_s for f in untold.flights()] == [0.0, 0.0]
+    # The bundled lag campaign compensates.
+    assert load_campaign(ROOT / "missions" / "campaign" / "sensor_lag.yaml").spec.mission_knows_sensor_lag
+
+
 @pytest.mark.parametrize(
     ("grid", "extra", "key"),
     [
@@ -217,6 +227,18 @@ def test_ideal_flights_are_deterministic_and_judged(tmp_path):
     up = fly_ideal(f, 2.0, upwind=True)
     assert up["how"] in ("campaign baseline", "navigator strategy")
     assert a["search_end_s"] <= 25.0 + 0.2  # the campaign's cap on mission time
+
+
+def test_the_ideal_vehicle_never_compensates_a_lag_it_does_not_have(tmp_path):
+    # Its reading is the concentration itself: undoing a lag there would only amplify steps.
+    grid = "  odour_lag_s: [1.0]\n  turbulence_intensity: [0.15]\n"
+    c = load_campaign(write_campaign(tmp_path, grid, "mission_knows_sensor_lag: true\n"))
+    f = c.flight(0)
+    assert f.mission.sensor.lag_s == 1.0
+    plain = load_campaign(write_campaign(tmp_path, grid, name="p.yaml")).flight(0)
+    a, b = fly_ideal(f, 2.0), fly_ideal(plain, 2.0)
+    a.pop("wall_s"), b.pop("wall_s")
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
 
 
 # ------------------------------------------------------------------ end to end

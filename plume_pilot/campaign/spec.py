@@ -60,6 +60,11 @@ class CampaignSpec:
     sitl: SitlOptions = field(default_factory=SitlOptions)
     # Also fly each world with the ideal vehicle and the straight-upwind baseline.
     ideal: bool = True
+    # The mission is told the odour sensor's time constant (its sensor.lag_s is the
+    # scenario's sensors.odour_lag_s), so the detector compensates the lag, as a user
+    # who knows their sensor configures it. The ideal vehicle reads the concentration
+    # itself, so its detector never compensates.
+    mission_knows_sensor_lag: bool = False
 
     def __post_init__(self) -> None:
         check_int("flights", self.flights, 1)
@@ -141,6 +146,9 @@ class Campaign:
             if apply is not None:
                 sc = apply(sc, v)
         mission = fill_threshold(self.mission, world_threshold(sc))
+        if self.spec.mission_knows_sensor_lag:
+            sensor = dataclasses.replace(mission.sensor, lag_s=float(sc.sensors.odour_lag_s))
+            mission = dataclasses.replace(mission, sensor=sensor)
         return Flight(i, self.seed + i, dict(cell), str(cell.get("autopilot", "px4")), sc, mission)
 
     def flights(self) -> list[Flight]:
