@@ -287,6 +287,8 @@ def fly_ideal(flight: Flight, arrival_radius_m: float, *, upwind: bool = False) 
     """The flight's mission on the ideal vehicle in the flight's world (``upwind``: the
     straight-upwind baseline instead of the mission's strategy)."""
     mission: Mission = flight.mission
+    if mission.sensor.lag_s > 0:  # its reading is the concentration itself: nothing to undo
+        mission = dataclasses.replace(mission, sensor=dataclasses.replace(mission.sensor, lag_s=0.0))
     native = _upwind_strategy() if upwind else None
     if native is not None:
         nav = dataclasses.replace(mission.strategy.navigator, strategy=native)
@@ -299,13 +301,14 @@ def fly_ideal(flight: Flight, arrival_radius_m: float, *, upwind: bool = False) 
         runner.plume.navigator = runner.navigator = nav
     vehicle.connect()
     result = runner.run()
-    est = runner.peak_odour_ned_m
+    # The pilot's estimate, as the full loop's summary.json has it (the arrival rule's).
+    est = runner.source_estimate
     summary = {
         "outcome": result.outcome.value,
         "reason": result.reason,
         "failsafes": list(result.failsafes),
         "times_s": {"end": result.t_end_s},
-        "source_estimate": {"ned_m": list(est) if est else None},
+        "source_estimate": None if est is None else est.as_dict(),
     }
     rec = verdict(
         summary, vehicle.states, vehicle.truth.final(vehicle.t_s), flight.scenario, arrival_radius_m
