@@ -294,3 +294,13 @@ def test_resume_flies_only_the_missing_flights(tmp_path):
     assert [r["flight"] for r in rows] == ["0", "1"]
     assert rows[0]["ideal_outcome"] == ""  # ideal: false
     assert json.loads((out / "summary.json").read_text())["flights"] == 2
+
+
+@pytest.mark.parametrize("name", ["demo", "demo_seeds", "sensor_lag"])
+def test_bundled_campaign_files_load(name: str) -> None:
+    """Every campaign file the README runs loads, and its mission and scenario resolve."""
+    from plume_pilot import resources
+
+    c = load_campaign(resources.resolve(f"missions/campaign/{name}.yaml"))
+    assert c.n_flights >= 1 and c.mission_path.exists() and c.scenario_path.exists()
+    assert len(c.flights()) == c.n_flights
