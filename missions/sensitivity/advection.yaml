@@ -9,7 +9,7 @@ fixed:
 sweep:
   plume.advection_step_s: [0.05, 0.25, 1.0]
   wind.turbulence_intensity: [0.05, 0.15, 0.30]
-n_fields: 4
+n_fields: 10
 fliers_per_field: 100
 radii_m: [0.15, 0.20, 0.25]
 start: {x_min_m: 6.0, x_max_m: 20.0}
