@@ -137,11 +137,23 @@ def test_arming_denied_exits_3_without_flying():
     assert not v.armed and max(-v.pos[2], 0) == 0
 
 
-def test_arming_retried_while_not_ready():
+def test_arming_waits_for_the_autopilots_pre_arm_verdict():
+    # The vehicle reports "not ready to arm" (SYS_STATUS pre-arm check) for 3 s: the runner
+    # asks once, when it is ready, instead of being refused and retrying.
     out, v, r, events, _ = fly(mission(), faults=FakeFaults(not_ready_until_s=3.0))
     assert out.outcome == "arrived"
-    assert [c for c in v.commands if c[1] == "arm"][0][0] == 0.0
-    assert sum(1 for c in v.commands if c[1] == "arm") >= 6
+    arms = [c for c in v.commands if c[1] == "arm"]
+    assert len(arms) == 1 and arms[0][0] >= 3.0
+    assert "arm_retry" not in out.failsafes
+    assert any("pre-arm" in text for _t, text in events)
+
+
+def test_arming_not_ready_past_the_timeout_asks_and_reports_the_refusal():
+    m = mission()
+    t_out = m.failsafes.arm_timeout_s
+    out, v, *_ = fly(m, faults=FakeFaults(not_ready_until_s=t_out + 100.0))
+    assert out.outcome == "arming_denied"
+    assert [c for c in v.commands if c[1] == "arm"][0][0] > t_out
 
 
 @pytest.mark.parametrize("result", ["FAILED", "DENIED"])
@@ -165,7 +177,8 @@ def test_arming_retried_while_pre_arm_checks_settle(result):
     out = MissionRunner(mission(), v, on_event=lambda t, s: events.append(s)).run()
     assert out.outcome == "arrived", events[-3:]
     assert "arm_retry" in out.failsafes
-    assert sum(1 for c in v.commands if c[1] == "arm") >= 6
+    # Refused from the pre-arm verdict (1 s) until 3 s, retried every 0.5 s meanwhile.
+    assert sum(1 for c in v.commands if c[1] == "arm" and c[0] < 3.0) >= 4
 
 
 def test_arming_refusal_that_cannot_clear_ends_at_once():

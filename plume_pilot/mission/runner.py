@@ -194,6 +194,15 @@ class MissionRunner(VehicleControl):
 
     def _arm(self, tel: Telemetry) -> Telemetry:
         fs = self.mission.failsafes
+        # Wait for the autopilot's own pre-arm verdict (SYS_STATUS) before asking, as MAVSDK's
+        # health checks do: arming into settling checks is refused and would only be retried.
+        # At the timeout, ask anyway so the refusal names the reason.
+        if not tel.ready_to_arm:
+            self.event("waiting for the autopilot's pre-arm checks")
+        while not tel.ready_to_arm and tel.t_s - self.t_start_s <= fs.arm_timeout_s:
+            if self._stop:
+                raise MissionEnd(Outcome.INTERRUPTED, "stop requested before take-off", None)
+            tel = self.step_wait(tel.t_s + 0.1)
         while True:
             if self._stop:  # never arm after a stop request
                 raise MissionEnd(Outcome.INTERRUPTED, "stop requested before take-off", None)
