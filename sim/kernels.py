@@ -105,7 +105,7 @@ def points_concentration(
     px = np.ascontiguousarray(px, dtype=np.float64)
     order = np.argsort(px, axis=1, kind="stable")
     amp = np.ascontiguousarray(amp, dtype=np.float64)
-    window_terms, segment_sums = _compiled()
+    window_terms, segment_sums = _compiled()[:2]
     # Pass 1 (compiled): each point's neighbours, as exponents and puff indices, packed.
     start, expo, puff = window_terms(
         px,
@@ -167,81 +167,79 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
     that sums concentrations here, not by every importer of ``sim`` (the SITL, the CLI)."""
     global _jitted
     if not _jitted:
-        import numba
+        from sim import _compiled as c
 
-        jit = numba.njit(cache=True, nogil=True)
-        _jitted = (jit(_window_terms), jit(_segment_sums))
+        _jitted = (c.window_terms, c.segment_sums, c.grid_add, c.dense_exponents, c.scaled_row_sums)
     return _jitted
 
 
-def _window_terms(px, py, order, ih, iz, rc, field, qx, qy, dz_m):
-    """Per query point, the exponents ``r^2 ih + dz^2 iz`` of the puffs of its window within
-    ``rc`` of it, packed: point ``i``'s are ``expo[start[i]:start[i + 1]]`` (puff indices in
-    ``puff``), in window (x) order."""
+def grid_concentration_add(
+    px: np.ndarray,
+    py: np.ndarray,
+    amp: np.ndarray,
+    ih: np.ndarray,
+    zterm: np.ndarray,
+    rc: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Add to ``out`` (nx, ny) the concentration of every field (summed over fields) at the
+    stations ``xs`` x ``ys`` (m, increasing ``ys``): puffs (F, P) centres ``px``, ``py``, per
+    puff ``amp``, ``ih``, ``zterm`` = dz^2 iz and cut-off radius ``rc`` (P,). Each puff is
+    summed only at the stations within ``rc`` of it (a term beyond is below the cut-off
+    floor), with the scalar ``exp``: equal to the dense sum to rounding plus ``P * floor``
+    (the virtual-plume measurement, ``sim.stats``, decides by it only far from its threshold)."""
+    if px.shape[1] == 0:
+        return
+    _compiled()[2](
+        np.ascontiguousarray(px, dtype=np.float64),
+        np.ascontiguousarray(py, dtype=np.float64),
+        np.ascontiguousarray(amp, dtype=np.float64),
+        np.ascontiguousarray(ih, dtype=np.float64),
+        np.ascontiguousarray(zterm, dtype=np.float64),
+        np.ascontiguousarray(rc, dtype=np.float64),
+        np.ascontiguousarray(xs, dtype=np.float64),
+        np.ascontiguousarray(ys, dtype=np.float64),
+        out,
+    )
+
+
+# -- the dense sum, replicated --------------------------------------------------------------
+# exp(-760) ~ 1e-330 is a millionth of half the smallest denormal: it rounds to 0.
+_EXP_ZERO = 760.0
+
+
+def dense_concentration(
+    px: np.ndarray,
+    py: np.ndarray,
+    amp: np.ndarray,
+    ih: np.ndarray,
+    iz: np.ndarray,
+    q: np.ndarray,
+    dz_m: float,
+) -> np.ndarray:
+    """``PuffField.concentration``'s dense sum, bit for bit, at the same points ``q`` (m, 2)
+    in every field: (F, m). The same elementwise operations in the same order (compiled,
+    where IEEE arithmetic gives the same bits), numpy's own ``exp`` (its SIMD ``exp`` is not
+    the scalar one), and numpy's pairwise summation order (:func:`pairwise_sum`)."""
     n_f, n_p = px.shape
-    xs = np.empty((n_f, n_p))
-    ys = np.empty((n_f, n_p))
-    hi_env = np.empty((n_f, n_p))
-    lo_env = np.empty((n_f, n_p))
-    for f in range(n_f):
-        m = -np.inf
-        for i in range(n_p):
-            o = order[f, i]
-            xs[f, i] = px[f, o]
-            ys[f, i] = py[f, o]
-            m = max(m, xs[f, i] + rc[o])
-            hi_env[f, i] = m
-        m = np.inf
-        for i in range(n_p - 1, -1, -1):
-            m = min(m, xs[f, i] - rc[order[f, i]])
-            lo_env[f, i] = m
-    rc2 = np.empty(n_p)
-    zterm = np.empty(n_p)
-    dz2 = dz_m * dz_m
-    for j in range(n_p):
-        rc2[j] = rc[j] * rc[j] if rc[j] > 0 else -1.0
-        zterm[j] = dz2 * iz[j]
-    k_n = field.size
-    lo = np.empty(k_n, dtype=np.int64)
-    hi = np.empty(k_n, dtype=np.int64)
-    total = 0
-    for i in range(k_n):
-        f = field[i]
-        # First puff whose prefix envelope reaches q; one past the last puff whose suffix
-        # envelope starts at or before q (as the numpy reference).
-        lo[i] = np.searchsorted(hi_env[f], qx[i], side="left")
-        hi[i] = np.searchsorted(lo_env[f], qx[i], side="right")
-        if hi[i] > lo[i]:
-            total += hi[i] - lo[i]
-    start = np.empty(k_n + 1, dtype=np.int64)
-    expo = np.empty(total)
-    puff = np.empty(total, dtype=np.int64)
-    n = 0
-    for i in range(k_n):
-        start[i] = n
-        f = field[i]
-        q = qx[i]
-        y = qy[i]
-        for w in range(lo[i], hi[i]):
-            o = order[f, w]
-            dx = q - xs[f, w]
-            dy = y - ys[f, w]
-            r2 = dx * dx + dy * dy
-            # Beyond rc a term is below the cut-off floor: left out.
-            if r2 <= rc2[o]:
-                expo[n] = r2 * ih[o] + zterm[o]
-                puff[n] = o
-                n += 1
-    start[k_n] = n
-    return start, expo[:n], puff[:n]
-
-
-def _segment_sums(start, terms):
-    k_n = start.size - 1
-    out = np.zeros(k_n)
-    for i in range(k_n):
-        s = 0.0
-        for t in range(start[i], start[i + 1]):
-            s += terms[t]
-        out[i] = s
-    return out
+    m = q.shape[0]
+    if n_p == 0 or m == 0:
+        return np.zeros((n_f, m))
+    c = _compiled()
+    expo = c[3](
+        np.ascontiguousarray(px, dtype=np.float64),
+        np.ascontiguousarray(py, dtype=np.float64),
+        np.ascontiguousarray(ih, dtype=np.float64),
+        np.ascontiguousarray(iz, dtype=np.float64),
+        np.ascontiguousarray(q[:, 0], dtype=np.float64),
+        np.ascontiguousarray(q[:, 1], dtype=np.float64),
+        float(dz_m),
+    )
+    # exp(-x) underflows to exactly 0 long before x = _EXP_ZERO, and numpy's exp is ~20x
+    # slower on such arguments (and on denormal results) than on the rest: skip them.
+    e = np.zeros_like(expo)
+    live = expo < _EXP_ZERO
+    e[live] = np.exp(-expo[live])
+    return c[4](e, np.ascontiguousarray(amp, dtype=np.float64))

@@ -75,6 +75,7 @@ positions are per field, shape (F, P, 2).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -396,6 +397,24 @@ class PuffField:
                 out[f, i] = reference_concentration(self, int(f), xy[f, i], float(zz[f, i]))
         return out
 
+    def concentration_same_points(self, q: np.ndarray, z_m: float = 0.0) -> np.ndarray:
+        """:meth:`concentration` at the same points ``q`` (m, shape (m, 2)) in every field,
+        bit for bit, from the compiled replica of its dense sum (``sim.kernels``); (F, m)."""
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        if kernels.backend() != "compiled":
+            return self.concentration(np.broadcast_to(q, (self.n_fields, q.shape[0], 2)), z_m)
+        out = np.zeros((self.n_fields, q.shape[0]))
+        if self.n_puffs == 0 or q.shape[0] == 0:
+            return out
+        amp, ih, iz = self._terms()
+        dz = float(z_m) - self.params.source_height_m
+        out = kernels.dense_concentration(self.xy[:, :, 0], self.xy[:, :, 1], amp, ih, iz, q, dz)
+        close = self._near_threshold(out)
+        if close.any():
+            for f, i in zip(*np.nonzero(close), strict=False):
+                out[f, i] = reference_concentration(self, int(f), q[i], float(z_m))
+        return out
+
     def _near_threshold(self, c: np.ndarray) -> np.ndarray:
         return np.abs(c - self.threshold) <= _EXACT_BAND * self.threshold
 
@@ -439,6 +458,16 @@ class PuffField:
         for i in np.nonzero(self._near_threshold(c))[0]:
             c[i] = reference_concentration(self, int(field[i]), xy[i], float(z_m))
         return c
+
+    def frozen_view(self) -> PuffField:
+        """The puffs as they are now, for :meth:`concentration` only (never step it): a
+        shallow copy, valid because :meth:`step` replaces its arrays instead of writing
+        into them."""
+        return copy.copy(self)
+
+    def puff_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per puff (P,): peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2) (Eq. 1's terms)."""
+        return self._terms()
 
     def snapshot(self) -> dict:
         """Puff centres, ages and sigmas, for figures and ground truth."""

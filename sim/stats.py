@@ -20,11 +20,18 @@ outermost crossings of the mean with the threshold.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from sim import kernels
 from sim.errors import ParameterError
+
+# The fast measurement (a puff field with the compiled kernel): stations whose approximate
+# mean lies within this relative band of the threshold are decided by the exact sum; the
+# approximation's cut-off floor is a thousandth of the band, spread over the puffs.
+_DECIDE_BAND = 1e-9
+_FLOOR_OF_BAND = 1e-3
 
 
 class PlumeField(Protocol):
@@ -155,15 +162,18 @@ def measure_virtual_plume(
         field.step(dt_s)
     n_steps = int(round(duration_s / dt_s))
     stride = max(1, int(round(every / dt_s)))
-    total = np.zeros(gx.size)
-    samples = 0
-    for k in range(n_steps):
-        if k % stride == 0:
-            total += field.concentration(pts, z_m).sum(axis=0)
-            samples += field.n_fields
-        field.step(dt_s)
-    mean = (total / samples).reshape(gx.shape)
     thr = float(threshold)
+    if _fast_path(field):
+        mean, samples = _mean_fast(field, n_steps, stride, dt_s, xs, ys, z_m, thr)
+    else:
+        total = np.zeros(gx.size)
+        samples = 0
+        for k in range(n_steps):
+            if k % stride == 0:
+                total += field.concentration(pts, z_m).sum(axis=0)
+                samples += field.n_fields
+            field.step(dt_s)
+        mean = (total / samples).reshape(gx.shape)
     ext = [isoline_extent(ys, mean[i], thr) for i in range(xs.size)]
     return VirtualPlume(
         x_m=xs,
@@ -176,3 +186,85 @@ def measure_virtual_plume(
         averaged_s=n_steps * dt_s,
         samples=samples,
     )
+
+
+# -- the fast measurement --------------------------------------------------------------------
+def _fast_path(field: PlumeField) -> bool:
+    """A puff field (``sim.plume.PuffField``) with the compiled kernel: the measurement is
+    then decided on a compiled approximation and the exact sum only where it matters."""
+    need = ("frozen_view", "puff_terms", "concentration_same_points")
+    return kernels.backend() == "compiled" and all(hasattr(field, n) for n in need)
+
+
+def _mean_fast(
+    field: Any, n_steps: int, stride: int, dt_s: float, xs: np.ndarray, ys: np.ndarray, z_m: float, thr: float
+) -> tuple[np.ndarray, int]:
+    """The mean the reference loop gives, bit for bit where the isoline depends on it.
+
+    The reference sums every puff at every station (``field.concentration``) at every
+    sample. Here each sample's puffs are kept (a frozen view: ``PuffField.frozen_view``)
+    and summed on the grid only near each puff (``sim.kernels.grid_concentration_add``):
+    that mean differs from the reference's by far less than ``_DECIDE_BAND`` (rounding,
+    ~1e-13 relative, plus the omitted terms, below ``1e-3`` of the band), so a station
+    outside the band is on the same side of the threshold in both. The isoline then depends
+    on the sides and on the exact values at the stations beside each outermost crossing (and
+    inside the band): those are recomputed with the reference's own arithmetic
+    (``field.concentration`` of every kept sample, summed over fields, accumulated in the
+    same order), which gives a station the same bits whatever other stations are asked. The
+    returned mean is the reference's at those stations and the approximation elsewhere.
+    """
+    approx = np.zeros((xs.size, ys.size))
+    views = []
+    dz = float(z_m) - float(getattr(getattr(field, "params", None), "source_height_m", 0.0))
+    for k in range(n_steps):
+        if k % stride == 0:
+            v = field.frozen_view()
+            views.append(v)
+            if v.n_puffs:
+                amp, ih, iz = v.puff_terms()
+                rc = kernels.cutoff_radii(amp, ih, thr * _FLOOR_OF_BAND * _DECIDE_BAND / v.n_puffs)
+                kernels.grid_concentration_add(
+                    v.xy[:, :, 0], v.xy[:, :, 1], amp, ih, dz * dz * iz, rc, xs, ys, approx
+                )
+        field.step(dt_s)
+    samples = len(views) * field.n_fields
+    mean = approx / samples
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    stations = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    exact: dict[int, float] = {}
+    need = set(np.flatnonzero(np.abs(mean - thr) <= _DECIDE_BAND * thr).tolist())
+    while True:
+        missing = sorted(need - exact.keys())
+        if missing:
+            vals = _exact_mean(views, stations[missing], z_m, samples)
+            exact.update(zip(missing, vals.tolist(), strict=True))
+            flat = mean.reshape(-1)
+            flat[missing] = vals
+        beside = _beside_crossings(mean, thr)
+        if beside <= exact.keys():
+            return mean, samples
+        need |= beside
+
+
+def _exact_mean(views: list[Any], q: np.ndarray, z_m: float, samples: int) -> np.ndarray:
+    """The reference loop's mean at stations ``q`` (m, 2) over the kept samples."""
+    total = np.zeros(q.shape[0])
+    for v in views:
+        total += v.concentration_same_points(q, z_m).sum(axis=0)
+    return total / samples
+
+
+def _beside_crossings(mean: np.ndarray, thr: float) -> set[int]:
+    """Flat indices of the stations :func:`isoline_extent` reads values of: the outermost
+    stations at or above ``thr`` in each row and their outer neighbours."""
+    ny = mean.shape[1]
+    out: set[int] = set()
+    for ix in range(mean.shape[0]):
+        above = np.nonzero(mean[ix] >= thr)[0]
+        if above.size == 0:
+            continue
+        i, j = int(above[0]), int(above[-1])
+        for iy in (i - 1, i, j, j + 1):
+            if 0 <= iy < ny:
+                out.add(ix * ny + iy)
+    return out

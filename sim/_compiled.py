@@ -1,0 +1,217 @@
+"""The compiled (numba) loops of ``sim.kernels``, imported only on first use: numba's import
+(~0.7 s) is paid only by a process that sums concentrations, not by every importer of
+``sim`` (the SITL, the CLI). Compiled once and cached on disk (``cache=True``).
+
+IEEE arithmetic written here in the order numpy evaluates an expression gives numpy's
+bits (no fast-math, no fused multiply-add); numpy's SIMD ``exp``/``log``/``pow`` do not
+equal the scalar ones, so code that must match numpy leaves those to numpy.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def grid_add(px, py, amp, ih, zterm, rc, xs, ys, out):
+    n_f, n_p = px.shape
+    for f in range(n_f):
+        for j in range(n_p):
+            r = rc[j]
+            if not r > 0:
+                continue
+            r2c = r * r
+            x0 = px[f, j]
+            y0 = py[f, j]
+            # Stations within rc in x, then in y: a sorted grid gives both as index ranges.
+            a = np.searchsorted(xs, x0 - r, side="left")
+            b = np.searchsorted(xs, x0 + r, side="right")
+            for ix in range(a, b):
+                dx = xs[ix] - x0
+                rem = r2c - dx * dx
+                if rem < 0:
+                    continue
+                h = np.sqrt(rem)
+                c = np.searchsorted(ys, y0 - h, side="left")
+                d = np.searchsorted(ys, y0 + h, side="right")
+                for iy in range(c, d):
+                    dy = ys[iy] - y0
+                    out[ix, iy] += amp[j] * np.exp(-((dx * dx + dy * dy) * ih[j] + zterm[j]))
+
+
+@_jit
+def window_terms(px, py, order, ih, iz, rc, field, qx, qy, dz_m):
+    """Per query point, the exponents ``r^2 ih + dz^2 iz`` of the puffs of its window within
+    ``rc`` of it, packed: point ``i``'s are ``expo[start[i]:start[i + 1]]`` (puff indices in
+    ``puff``), in window (x) order."""
+    n_f, n_p = px.shape
+    xs = np.empty((n_f, n_p))
+    ys = np.empty((n_f, n_p))
+    hi_env = np.empty((n_f, n_p))
+    lo_env = np.empty((n_f, n_p))
+    for f in range(n_f):
+        m = -np.inf
+        for i in range(n_p):
+            o = order[f, i]
+            xs[f, i] = px[f, o]
+            ys[f, i] = py[f, o]
+            m = max(m, xs[f, i] + rc[o])
+            hi_env[f, i] = m
+        m = np.inf
+        for i in range(n_p - 1, -1, -1):
+            m = min(m, xs[f, i] - rc[order[f, i]])
+            lo_env[f, i] = m
+    rc2 = np.empty(n_p)
+    zterm = np.empty(n_p)
+    dz2 = dz_m * dz_m
+    for j in range(n_p):
+        rc2[j] = rc[j] * rc[j] if rc[j] > 0 else -1.0
+        zterm[j] = dz2 * iz[j]
+    k_n = field.size
+    lo = np.empty(k_n, dtype=np.int64)
+    hi = np.empty(k_n, dtype=np.int64)
+    total = 0
+    for i in range(k_n):
+        f = field[i]
+        # First puff whose prefix envelope reaches q; one past the last puff whose suffix
+        # envelope starts at or before q (as the numpy reference).
+        lo[i] = np.searchsorted(hi_env[f], qx[i], side="left")
+        hi[i] = np.searchsorted(lo_env[f], qx[i], side="right")
+        if hi[i] > lo[i]:
+            total += hi[i] - lo[i]
+    start = np.empty(k_n + 1, dtype=np.int64)
+    expo = np.empty(total)
+    puff = np.empty(total, dtype=np.int64)
+    n = 0
+    for i in range(k_n):
+        start[i] = n
+        f = field[i]
+        q = qx[i]
+        y = qy[i]
+        for w in range(lo[i], hi[i]):
+            o = order[f, w]
+            dx = q - xs[f, w]
+            dy = y - ys[f, w]
+            r2 = dx * dx + dy * dy
+            # Beyond rc a term is below the cut-off floor: left out.
+            if r2 <= rc2[o]:
+                expo[n] = r2 * ih[o] + zterm[o]
+                puff[n] = o
+                n += 1
+    start[k_n] = n
+    return start, expo[:n], puff[:n]
+
+
+@_jit
+def segment_sums(start, terms):
+    k_n = start.size - 1
+    out = np.zeros(k_n)
+    for i in range(k_n):
+        s = 0.0
+        for t in range(start[i], start[i + 1]):
+            s += terms[t]
+        out[i] = s
+    return out
+
+
+@_jit
+def dense_exponents(px, py, ih, iz, qx, qy, dz_m):
+    n_f, n_p = px.shape
+    m = qx.size
+    out = np.empty((n_f, m, n_p))
+    dz2 = dz_m * dz_m
+    for f in range(n_f):
+        for i in range(m):
+            for j in range(n_p):
+                dx = qx[i] - px[f, j]
+                dy = qy[i] - py[f, j]
+                out[f, i, j] = (dx * dx + dy * dy) * ih[j] + dz2 * iz[j]
+    return out
+
+
+@_jit
+def scaled_row_sums(e, amp):
+    """Per row of ``e`` (F, m, P): the pairwise sum of ``amp * e``, as ``.sum(axis=2)``."""
+    n_f, m, n_p = e.shape
+    out = np.empty((n_f, m))
+    row = np.empty(n_p)
+    for f in range(n_f):
+        for i in range(m):
+            for j in range(n_p):
+                row[j] = amp[j] * e[f, i, j]
+            out[f, i] = 0.0 + pairwise_sum(row, 0, n_p)
+    return out
+
+
+@_jit
+def _pairwise_leaf(a, s, n):
+    if n < 8:
+        r = 0.0
+        for i in range(n):
+            r += a[s + i]
+        return r
+    r0, r1, r2, r3 = a[s], a[s + 1], a[s + 2], a[s + 3]
+    r4, r5, r6, r7 = a[s + 4], a[s + 5], a[s + 6], a[s + 7]
+    m = n - n % 8
+    for i in range(8, m, 8):
+        r0 += a[s + i]
+        r1 += a[s + i + 1]
+        r2 += a[s + i + 2]
+        r3 += a[s + i + 3]
+        r4 += a[s + i + 4]
+        r5 += a[s + i + 5]
+        r6 += a[s + i + 6]
+        r7 += a[s + i + 7]
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for i in range(m, n):
+        res += a[s + i]
+    return res
+
+
+@_jit
+def pairwise_sum(a, s, n):
+    """numpy's summation of ``a[s:s + n]`` (float64 ``add.reduce`` over a contiguous axis):
+    sequential below 8 terms, eight interleaved partial sums up to 128, and above that the
+    sum of the two halves (cut at a multiple of 8), left first. Written without recursion
+    (an explicit stack), so it compiles and caches like any loop."""
+    if n <= 128:
+        return _pairwise_leaf(a, s, n)
+    # Post-order walk: a node is (start, length); its value is left + right.
+    st_s = np.empty(64, dtype=np.int64)
+    st_n = np.empty(64, dtype=np.int64)
+    st_state = np.empty(64, dtype=np.int64)  # 0: left not done, 1: right not done
+    st_left = np.empty(64)
+    top = 0
+    st_s[0], st_n[0], st_state[0] = s, n, 0
+    result = 0.0
+    while top >= 0:
+        ns, nn = st_s[top], st_n[top]
+        n2 = nn // 2
+        n2 -= n2 % 8
+        if st_state[top] == 0:
+            st_state[top] = 1
+            cs, cn = ns, n2
+        elif st_state[top] == 1:
+            st_state[top] = 2
+            cs, cn = ns + n2, nn - n2
+        else:
+            # Both children done: the right one's value is in ``result``.
+            result = st_left[top] + result
+            top -= 1
+            if top >= 0:
+                if st_state[top] == 1:
+                    st_left[top] = result
+            continue
+        if cn <= 128:
+            v = _pairwise_leaf(a, cs, cn)
+            if st_state[top] == 1:
+                st_left[top] = v
+            else:
+                result = v
+        else:
+            top += 1
+            st_s[top], st_n[top], st_state[top] = cs, cn, 0
+    return result
