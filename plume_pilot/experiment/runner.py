@@ -32,6 +32,7 @@ import numpy as np
 
 from plume_pilot import report
 from plume_pilot.detector import DetectorParams, OdourDetector
+from plume_pilot.experiment import fused
 from plume_pilot.experiment.env import FlierEnv, Observation, make_plume, sense
 from plume_pilot.experiment.spec import (
     Batch,
@@ -163,15 +164,70 @@ def run_batch(
     t_begin = time.perf_counter()
     if start_half_width is None:
         start_half_width = measured_start(group.world, float(group.detector.threshold), seed, spec.start)
-    rows, paths = _fly(spec, group, batch, seed, group.navigator, start_half_width, on_progress, True)
     base = baseline_navigator(group.navigator)
-    base_rows, _ = _fly(spec, group, batch, seed, base, start_half_width, on_progress, False)
+    if fused.supported(group.world, group.detector):
+        rows, paths, base_rows = _fly_fused(spec, group, batch, seed, base, start_half_width, on_progress)
+    else:
+        rows, paths = _fly(spec, group, batch, seed, group.navigator, start_half_width, on_progress, True)
+        base_rows, _ = _fly(spec, group, batch, seed, base, start_half_width, on_progress, False)
     for r in rows:
         r["baseline"] = False
     for r in base_rows:
         r["baseline"] = True
     both = sorted(rows + base_rows, key=lambda r: (r["field"], r["baseline"], r["flier"]))
     return {"batch": batch.index, "rows": both, "paths": paths, "compute_s": time.perf_counter() - t_begin}
+
+
+def _fly_fused(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    base: NavigatorParams,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None,
+    on_progress: Callable[[int], None] | None,
+) -> tuple[list[dict], list[dict], list[dict]]:
+    """Both passes in the compiled loop (``experiment.fused``): the strategy's rows and
+    sample paths, and the baseline's rows, as two :func:`_fly` calls give them."""
+    n = spec.fliers_per_field
+    fw = build_fields(
+        group.world,
+        group.navigator,
+        seed,
+        group.index,
+        batch.fields,
+        n,
+        spec.start,
+        spec.time_limit_s,
+        detector=group.detector,
+        start_half_width=start_half_width,
+    )
+    keep = batch.fields[0] == 0 and spec.sample_paths > 0
+    n_steps = fw.env.max_steps
+    res = fused.fly_both(
+        fw, (group.navigator, base), group.detector.min_hits, n_steps, n if keep else 0, on_progress
+    )
+    out = []
+    for p, pas in enumerate(res["passes"]):
+        out.append(
+            _rows_and_paths(
+                spec,
+                group,
+                batch,
+                seed,
+                fw.xy0,
+                pas["traj"],
+                pas["start_step"],
+                pas["end_step"],
+                pas["counters"],
+                pas["onset"],
+                pas["started"],
+                n_steps,
+                group.world.dt_s,
+                keep and p == 0,
+            )
+        )
+    return out[0][0], out[0][1], out[1][0]
 
 
 def _fly(
@@ -251,6 +307,43 @@ def _fly(
         final_counters[c][still] = getattr(nav.state, c)[still]
 
     end_step = np.minimum(end_step, last)
+    return _rows_and_paths(
+        spec,
+        group,
+        batch,
+        seed,
+        fw.xy0,
+        traj,
+        start_step,
+        end_step,
+        final_counters,
+        onset_log,
+        started,
+        last,
+        dt,
+        keep_paths,
+    )
+
+
+def _rows_and_paths(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    xy0: np.ndarray,
+    traj: np.ndarray,
+    start_step: np.ndarray,
+    end_step: np.ndarray,
+    final_counters: dict[str, np.ndarray],
+    onset_log: np.ndarray | None,
+    started: np.ndarray,
+    last: int,
+    dt: float,
+    keep_paths: bool,
+) -> tuple[list[dict], list[dict]]:
+    """The rows of one pass (and its sample paths) from its trajectories (steps+1, K, 2)."""
+    n = spec.fliers_per_field
+    k_all = traj.shape[1]
     t_axis = np.arange(last + 1) * dt
 
     rows = []
@@ -266,8 +359,8 @@ def _fly(
             "field": f,
             "flier": i % n,
             "field_seed": field_seed(seed, group.index, f),
-            "x0_m": float(fw.xy0[i, 0]),
-            "y0_m": float(fw.xy0[i, 1]),
+            "x0_m": float(xy0[i, 0]),
+            "y0_m": float(xy0[i, 1]),
             "started": bool(m.started),
             "t_start_s": float(t_axis[s0]) if s0 >= 0 else float("nan"),
             "crossed": bool(m.crossed),

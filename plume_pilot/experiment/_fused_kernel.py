@@ -1,0 +1,469 @@
+"""The compiled batch loop of ``plume_pilot.experiment.fused`` (numba; imported on first use).
+
+One call advances every flier of a batch (both passes: the strategy's fliers and their
+straight-upwind twins, which share the puffs and the wind draws) and the puffs, step after
+step, until the batch ends or Python is needed: the puffs' retirement (every 0.5 s, numpy's
+arithmetic, ``sim.plume.PuffField.n_retirable``), an exact re-summation of a reading within
+the threshold's band (``sim.plume.reference_concentration``), more wind draws, or more puff
+room. Each step is the numpy reference's (``runner._fly``) operation for operation: the
+same IEEE operations in the same order, where the reference's numpy functions give the
+scalar library's bits (``hypot``, ``sin``, ``cos``, tested); powers of the cast growth come
+from a table numpy computed. Readings are windowed sums with the scalar ``exp``: they equal
+the reference's to far inside the threshold's band, and readings within the band are
+resummed exactly, so detections are the reference's.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+_jit = numba.njit(cache=True, nogil=True)
+
+# Status of a call: where it stopped.
+DONE = 0
+RETIRE = 1
+EXACT = 2
+DRAWS = 3
+ROOM = 4
+# Where a call starts a step: observe (wind, readings), decide and move, step the puffs.
+AT_OBSERVE = 0
+AT_DECIDE = 1
+AT_PUFFS = 2
+
+# Float state rows (fs) of the fliers.
+T_ONSET, T_C, SURGE_END, ALPHA, SIDE, LEG_START, LEG_LEN, CAST_START = 0, 1, 2, 3, 4, 5, 6, 7
+CYCLES, TURNS, SEARCH_T, X, Y, WX, WY, CONC = 8, 9, 10, 11, 12, 13, 14, 15
+F_CYCLES, F_TURNS, F_SEARCH_T = 16, 17, 18
+N_FS = 19
+# Int state rows (ist).
+PHASE, IN_PUFF, LEG_INDEX, DETECTIONS, CASTS, LEGS, STARTED, START_STEP = 0, 1, 2, 3, 4, 5, 6, 7
+END_STEP, DONE_F, RUN, PREV_DET, F_DETECTIONS = 8, 9, 10, 11, 12
+N_IS = 13
+# Navigator parameter columns (per pass).
+P_STRATEGY, P_GS, P_LO, P_HI, P_COUNTER, P_CAST, P_RES, P_MIN_WIND = 0, 1, 2, 3, 4, 5, 6, 7
+# Strategies and cast variants as codes.
+S_CROSSING, S_COUNTER, S_UPWIND = 0, 1, 2
+C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
+# Constants vector (cst).
+(
+    K_DT,
+    K_THR,
+    K_BAND,
+    K_MASS,
+    K_NORM,
+    K_AH,
+    K_AZ,
+    K_BH,
+    K_BZ,
+    K_DZ,
+    K_PERIOD,
+    K_U,
+    K_MEANDER_A,
+    K_MEANDER_P,
+    K_RMS,
+    K_FLOOR,
+    K_RETIRE_EVERY,
+) = range(17)
+# Loop state vector (lst, float64) and counters (lc, int64).
+L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
+(
+    C_STEP,
+    C_ENTRY,
+    C_PS,
+    C_PE,
+    C_NEXT_RELEASE,
+    C_POS,
+    C_N_STEPS,
+    C_MIN_HITS,
+    C_HAS_PREV,
+    C_N_EXACT,
+    C_ORDER_N,
+    C_ORDER_PE,
+) = range(12)
+
+_EPS_S = 1e-9
+_U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_U64_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_U64_M2 = np.uint64(0x94D049BB133111EB)
+
+
+@_jit
+def _splitmix64(x):
+    z = x + _U64_GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _U64_M1
+    z = (z ^ (z >> np.uint64(27))) * _U64_M2
+    return z ^ (z >> np.uint64(31))
+
+
+@_jit
+def _uniform(seed, counter, stream):
+    key = _splitmix64(seed ^ _splitmix64(np.uint64(counter) * np.uint64(4) + np.uint64(stream)))
+    return np.float64(key >> np.uint64(11)) * (1.0 / 9007199254740992.0)
+
+
+@_jit
+def _leg_len(nav, growth, p, base, k):
+    cast = int(nav[p, P_CAST])
+    if cast == C_CENTRED:
+        out = 0.5 * base if k == 0 else base
+    elif cast == C_EXPANDING:
+        out = base * growth[p, k]
+    else:
+        out = base * 1.0
+    return max(out, 1e-9)
+
+
+@_jit
+def _start_leg(fs, ist, nav, growth, p, i, t):
+    fs[LEG_START, i] = t
+    base = nav[p, P_COUNTER] if int(nav[p, P_STRATEGY]) == S_COUNTER else fs[T_C, i]
+    fs[LEG_LEN, i] = _leg_len(nav, growth, p, base, ist[LEG_INDEX, i])
+    ist[LEGS, i] += 1
+    if nav[p, P_RES] == 0:
+        fs[TURNS, i] += 1
+
+
+@_jit
+def _mean_wind(t, cst, g_start, g_hold, g_amp, phase, f):
+    """(U + U_g, V_m) of field ``f`` at ``t``, as ``sim.wind.WindField.mean``."""
+    gust = 0.0
+    for g in range(g_start.shape[1] - 1, -1, -1):
+        if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
+            gust = g_amp[f, g]
+            break
+    u = cst[K_U] + gust
+    v = cst[K_MEANDER_A] * math.sin(2 * math.pi * t / cst[K_MEANDER_P] + phase[f])
+    return u, v
+
+
+@_jit
+def run(
+    fs,
+    ist,
+    seeds,
+    field_of,
+    nav,
+    growth,
+    cst,
+    lst,
+    lc,
+    pxy,
+    rel_t,
+    g_start,
+    g_hold,
+    g_amp,
+    m_phase,
+    draws,
+    traj,
+    onset,
+    n_track,
+    exact_idx,
+    order,
+):
+    """Advance the batch; returns a status (module constants). ``lc[C_ENTRY]`` says where
+    step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2)."""
+    m_all = fs.shape[1]
+    k_half = m_all // 2
+    n_f = pxy.shape[0]
+    n_per = k_half // n_f
+    dt = cst[K_DT]
+    thr = cst[K_THR]
+    n_steps = lc[C_N_STEPS]
+    while True:
+        k = lc[C_STEP]
+        entry = lc[C_ENTRY]
+        if entry == AT_OBSERVE:
+            # -- the observation at step k (k >= 1): wind at every flier, then readings.
+            if lc[C_POS] + 2 * n_per > draws.shape[1]:
+                return DRAWS
+            t = k * dt
+            pos = lc[C_POS]
+            for f in range(n_f):
+                u, v = _mean_wind(t, cst, g_start, g_hold, g_amp, m_phase, f)
+                for j in range(n_per):
+                    du = draws[f, pos + 2 * j]
+                    dv = draws[f, pos + 2 * j + 1]
+                    for p in range(2):
+                        i = p * k_half + f * n_per + j
+                        fs[WX, i] = u + du
+                        fs[WY, i] = v + dv
+            if cst[K_RMS] > 0:
+                lc[C_POS] = pos + 2 * n_per
+            n_exact = _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order)
+            lc[C_ENTRY] = AT_DECIDE
+            if n_exact > 0:
+                lc[C_N_EXACT] = n_exact
+                return EXACT
+            entry = AT_DECIDE
+        if entry == AT_DECIDE:
+            if k >= n_steps:
+                return DONE
+            _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track)
+            lc[C_ENTRY] = AT_PUFFS
+            entry = AT_PUFFS
+            all_done = True
+            for i in range(m_all):
+                if ist[DONE_F, i] == 0:
+                    all_done = False
+                    break
+            if all_done:
+                lc[C_STEP] = k + 1
+                return DONE
+        # -- the puffs' step (PuffField.step): advect, release, then retirement if due.
+        ps, pe = lc[C_PS], lc[C_PE]
+        n_p = pe - ps
+        rms_on = cst[K_RMS] > 0
+        if rms_on and lc[C_POS] + 2 * n_p > draws.shape[1]:
+            return DRAWS
+        tp = lst[L_PUFF_T]
+        t_next = tp + dt
+        last = math.floor(t_next / cst[K_PERIOD] + 1e-9)
+        nr = lc[C_NEXT_RELEASE]
+        if last >= nr and pe + (last + 1 - nr) > rel_t.size:
+            return ROOM
+        if n_p:
+            pos = lc[C_POS]
+            for f in range(n_f):
+                u, v = _mean_wind(tp, cst, g_start, g_hold, g_amp, m_phase, f)
+                for j in range(n_p):
+                    du = draws[f, pos + 2 * j] if rms_on else 0.0
+                    dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
+                    pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
+                    pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+            if rms_on:
+                lc[C_POS] = pos + 2 * n_p
+        lst[L_PUFF_T] = t_next
+        if last >= nr:
+            for a in range(last + 1 - nr):
+                rel_t[pe + a] = (nr + a) * cst[K_PERIOD]
+                for f in range(n_f):
+                    pxy[f, pe + a, 0] = 0.0
+                    pxy[f, pe + a, 1] = 0.0
+            lc[C_PE] = pe + (last + 1 - nr)
+            lc[C_NEXT_RELEASE] = last + 1
+        lc[C_STEP] = k + 1
+        lc[C_ENTRY] = AT_OBSERVE
+        if t_next + 1e-9 >= lst[L_NEXT_RETIRE]:
+            lst[L_NEXT_RETIRE] = t_next + cst[K_RETIRE_EVERY]
+            return RETIRE
+
+
+@_jit
+def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
+    """Windowed Eq. (1) at every flier still flying (NaN at the others), as
+    ``PuffField.concentration_points``; fliers whose value is within the band of the
+    threshold are listed in ``exact_idx`` (their count is returned)."""
+    m_all = fs.shape[1]
+    n_f = pxy.shape[0]
+    ps, pe = lc[C_PS], lc[C_PE]
+    n_p = pe - ps
+    thr = cst[K_THR]
+    if n_p == 0:
+        for i in range(m_all):
+            fs[CONC, i] = np.nan if ist[DONE_F, i] else 0.0
+        return 0
+    tp = lst[L_PUFF_T]
+    amp = np.empty(n_p)
+    ih = np.empty(n_p)
+    zt = np.empty(n_p)
+    rc = np.empty(n_p)
+    floor = cst[K_FLOOR] / n_p
+    dz2 = cst[K_DZ] * cst[K_DZ]
+    for j in range(n_p):
+        age = max(tp - rel_t[ps + j], 1e-9)
+        sh = cst[K_AH] * age ** cst[K_BH]
+        sz = cst[K_AZ] * age ** cst[K_BZ]
+        amp[j] = cst[K_MASS] / (cst[K_NORM] * sh * sh * sz)
+        ih[j] = 0.5 / (sh * sh)
+        zt[j] = dz2 * (0.5 / (sz * sz))
+        lg = math.log(amp[j] / floor)
+        rc[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
+    # Puffs of each field ordered by x (absolute indices): the last order, less the retired,
+    # the released first (they are at the source, upwind of the rest), insertion-sorted
+    # (the puffs barely move between steps).
+    tmp = np.empty(n_p, dtype=np.int64)
+    o_n, o_pe = lc[C_ORDER_N], lc[C_ORDER_PE]
+    for f in range(n_f):
+        cnt = 0
+        if o_n == 0:
+            for a in range(ps, pe):
+                tmp[cnt] = a
+                cnt += 1
+        else:
+            for a in range(o_pe, pe):
+                tmp[cnt] = a
+                cnt += 1
+            for a in range(o_n):
+                v = order[f, a]
+                if v >= ps:
+                    tmp[cnt] = v
+                    cnt += 1
+        for a in range(1, n_p):
+            v = tmp[a]
+            xv = pxy[f, v, 0]
+            b = a - 1
+            while b >= 0 and pxy[f, tmp[b], 0] > xv:
+                tmp[b + 1] = tmp[b]
+                b -= 1
+            tmp[b + 1] = v
+        for a in range(n_p):
+            order[f, a] = tmp[a]
+    lc[C_ORDER_N] = n_p
+    lc[C_ORDER_PE] = pe
+    hi_env = np.empty((n_f, n_p))
+    lo_env = np.empty((n_f, n_p))
+    for f in range(n_f):
+        mx = -np.inf
+        for a in range(n_p):
+            j = order[f, a]
+            mx = max(mx, pxy[f, j, 0] + rc[j - ps])
+            hi_env[f, a] = mx
+        mn = np.inf
+        for a in range(n_p - 1, -1, -1):
+            j = order[f, a]
+            mn = min(mn, pxy[f, j, 0] - rc[j - ps])
+            lo_env[f, a] = mn
+    n_exact = 0
+    band = cst[K_BAND] * thr
+    for i in range(m_all):
+        if ist[DONE_F, i]:
+            fs[CONC, i] = np.nan
+            continue
+        f = field_of[i]
+        qx = fs[X, i]
+        qy = fs[Y, i]
+        lo = np.searchsorted(hi_env[f], qx, side="left")
+        hi = np.searchsorted(lo_env[f], qx, side="right")
+        c = 0.0
+        for w in range(lo, hi):
+            j = order[f, w]
+            r = rc[j - ps]
+            if r < 0:
+                continue
+            dx = qx - pxy[f, j, 0]
+            dy = qy - pxy[f, j, 1]
+            r2 = dx * dx + dy * dy
+            if r2 <= r * r:
+                c += amp[j - ps] * math.exp(-(r2 * ih[j - ps] + zt[j - ps]))
+        fs[CONC, i] = c
+        if abs(c - thr) <= band:
+            exact_idx[n_exact] = i
+            n_exact += 1
+    return n_exact
+
+
+@_jit
+def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track):
+    """Step k of ``runner._fly``: detection, start, the navigator (``Navigator.step``), the
+    move and the crossing, for every flier not done."""
+    m_all = fs.shape[1]
+    k_half = m_all // 2
+    t = k * dt
+    has_prev = lc[C_HAS_PREV] == 1
+    t_prev = lst[L_T_PREV] if has_prev else t
+    dtn = t - t_prev if has_prev else 0.0
+    min_hits = lc[C_MIN_HITS]
+    for i in range(m_all):
+        if ist[DONE_F, i]:
+            continue
+        p = 0 if i < k_half else 1
+        c = fs[CONC, i]
+        hit = c >= thr
+        if min_hits == 1:
+            det = hit
+        else:
+            ist[RUN, i] = ist[RUN, i] + 1 if hit else 0
+            det = ist[RUN, i] >= min_hits
+        if det and ist[STARTED, i] == 0:
+            ist[START_STEP, i] = k
+            ist[STARTED, i] = 1
+        if p == 0 and i < n_track:
+            onset[k, i] = det and ist[PREV_DET, i] == 0
+        ist[PREV_DET, i] = 1 if det else 0
+        # -- Navigator.step
+        res = nav[p, P_RES]
+        phase0 = ist[PHASE, i]
+        was_casting = phase0 == 3
+        fs[SEARCH_T, i] += dtn if was_casting else 0.0
+        if res != 0:
+            gain = min(t - fs[CAST_START, i], res) - min(t_prev - fs[CAST_START, i], res)
+            fs[CYCLES, i] += max(gain, 0.0) / res if was_casting else 0.0
+            gain = min(t - fs[LEG_START, i], res) - min(t_prev - fs[LEG_START, i], res)
+            fs[TURNS, i] += max(gain, 0.0) / res if was_casting else 0.0
+        in_puff = ist[IN_PUFF, i] == 1
+        onset_now = det and not in_puff
+        left = (not det) and in_puff
+        if onset_now:
+            fs[T_ONSET, i] = t
+            ist[DETECTIONS, i] += 1
+        t_c = t - fs[T_ONSET, i]
+        if left:
+            fs[T_C, i] = t_c
+            fs[SURGE_END, i] = t + t_c
+        ist[IN_PUFF, i] = 1 if det else 0
+        phase = phase0
+        if det:
+            phase = 1
+        started = phase0 != 0
+        if int(nav[p, P_STRATEGY]) == S_UPWIND:
+            if (not det) and started:
+                phase = 2
+        else:
+            surging = (not det) and started and (left or phase0 == 2)
+            if surging:
+                phase = 2
+            start_cast = surging and (t >= fs[SURGE_END, i] - _EPS_S)
+            switch = phase == 3 and was_casting and (t - fs[LEG_START, i] >= fs[LEG_LEN, i] - _EPS_S)
+            if start_cast:
+                cyc = ist[CASTS, i]
+                u_a = _uniform(seeds[i], cyc, 0)
+                u_s = _uniform(seeds[i], cyc, 1)
+                lo, hi = nav[p, P_LO], nav[p, P_HI]
+                fs[ALPHA, i] = lo + (hi - lo) * u_a
+                fs[SIDE, i] = -1.0 if u_s < 0.5 else 1.0
+                ist[CASTS, i] += 1
+                fs[CAST_START, i] = t
+                if res == 0:
+                    fs[CYCLES, i] += 1
+                ist[LEG_INDEX, i] = 0
+                _start_leg(fs, ist, nav, growth, p, i, t)
+                phase = 3
+            if switch:
+                fs[SIDE, i] = -fs[SIDE, i]
+                ist[LEG_INDEX, i] += 1
+                _start_leg(fs, ist, nav, growth, p, i, t)
+        ist[PHASE, i] = phase
+        # Heading relative to the local wind (Navigator.step's last lines).
+        wx, wy = fs[WX, i], fs[WY, i]
+        speed = math.hypot(wx, wy)
+        calm = speed <= nav[p, P_MIN_WIND]
+        sp = 1.0 if calm else speed
+        ux = -wx / sp
+        uy = -wy / sp
+        ang = fs[SIDE, i] * fs[ALPHA, i] if phase == 3 else 0.0
+        cs, sn = math.cos(ang), math.sin(ang)
+        moving = phase != 0 and not calm
+        gs = nav[p, P_GS]
+        vx = (cs * ux - sn * uy) * gs if moving else 0.0
+        vy = (sn * ux + cs * uy) * gs if moving else 0.0
+        # FlierEnv.step: the move and the crossing of x = 0.
+        x0 = fs[X, i]
+        nx = x0 + vx * dt
+        ny = fs[Y, i] + vy * dt
+        fs[X, i] = nx
+        fs[Y, i] = ny
+        if x0 > 0 and nx <= 0:
+            ist[DONE_F, i] = 1
+            if ist[STARTED, i]:
+                ist[END_STEP, i] = k + 1
+                fs[F_CYCLES, i] = fs[CYCLES, i]
+                fs[F_TURNS, i] = fs[TURNS, i]
+                fs[F_SEARCH_T, i] = fs[SEARCH_T, i]
+                ist[F_DETECTIONS, i] = ist[DETECTIONS, i]
+        traj[k + 1, i, 0] = nx
+        traj[k + 1, i, 1] = ny
+    lst[L_T_PREV] = t
+    lc[C_HAS_PREV] = 1

@@ -1,0 +1,259 @@
+"""A batch flown in one compiled loop: both passes (the strategy and its straight-upwind
+twins) and the puffs, step after step (``_fused_kernel``), with the numpy reference
+(``runner._fly``) as its definition.
+
+Why both passes at once: the twins fly the same fields from the same starts with the same
+sensor, and the wind is drawn at every flier whatever it does, so the two passes consume
+each field's random stream identically and see the same puffs at every step. One puff
+field and one stream of wind draws serve both (half the puff work), and the compiled loop
+removes the ~60 numpy calls per step of the reference.
+
+What stays in numpy, exactly as in the reference: the environment's reset (starts, first
+readings), the random draws (``Generator.normal`` drawn ahead in blocks: the same numbers
+in the same order, since a Generator's normals do not depend on how many are asked at a
+time), the puffs' retirement (``PuffField.n_retirable``, every 0.5 s), and the exact sums
+of readings within the threshold's band (``reference_concentration``). Results are the
+reference's bit for bit (tested on seeded batches with dense puffs, meander and gusts).
+
+Supported: the per-step fluctuation model, an instantaneous sensor (``lag_s = 0``; the
+runner's detector never had a lagged one), the compiled kernel backend. Anything else flies
+the reference path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from plume_pilot.detector import DetectorParams
+from plume_pilot.navigation import CastVariant, NavigatorParams, Strategy
+from sim import kernels
+from sim import plume as plume_mod
+from sim.config import WorldConfig
+from sim.plume import reference_concentration
+from sim.wind import FluctuationModel
+
+# Wind draws asked of each field's generator at a time (per field), and puff room to start.
+_DRAW_BLOCK = 1 << 16
+_PUFF_ROOM = 256
+_PROGRESS_EVERY = 200
+
+_STRATEGY = {Strategy.CROSSING_TIME: 0, Strategy.INTERNAL_COUNTER: 1, Strategy.UPWIND: 2}
+_CAST = {CastVariant.PAPER: 0, CastVariant.CENTRED: 1, CastVariant.EXPANDING: 2}
+
+
+def supported(world: WorldConfig, detector: DetectorParams) -> bool:
+    """Whether :func:`fly_both` can fly this group (else the reference path does)."""
+    return (
+        kernels.backend() == "compiled"
+        and world.plume.advection is FluctuationModel.PER_STEP
+        and detector.lag_s == 0
+    )
+
+
+def _nav_row(p: NavigatorParams) -> list[float]:
+    return [
+        _STRATEGY[p.strategy],
+        p.ground_speed_m_s,
+        math.radians(p.alpha_min_deg),
+        math.radians(p.alpha_max_deg),
+        p.counter_s,
+        _CAST[p.cast],
+        p.count_resolution_s,
+        p.min_wind_m_s,
+    ]
+
+
+def fly_both(
+    fw: object,
+    navigators: tuple[NavigatorParams, NavigatorParams],
+    min_hits: int,
+    n_steps: int,
+    n_track: int,
+    on_progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Fly the batch ``fw`` (a ``runner.FieldWorld`` just reset) with ``navigators[0]`` and,
+    as twins of the same fliers, ``navigators[1]``, for up to ``n_steps`` steps.
+
+    Returns per pass (index 0, 1) the arrays ``runner._fly`` derives its rows from:
+    ``traj`` (steps+1, K, 2), ``start_step``, ``end_step``, ``counters`` (dict of (K,)), and
+    ``onset`` (steps+1, n_track) of pass 0's first ``n_track`` fliers.
+    """
+    from plume_pilot.experiment import _fused_kernel as fk
+
+    env = fw.env
+    puffs = env.puffs
+    wind = env.wind
+    obs = fw.obs
+    k_half = obs.xy_m.shape[0]
+    m_all = 2 * k_half
+    n_f = wind.n_fields
+    dt = env.dt_s
+
+    fs = np.zeros((fk.N_FS, m_all))
+    ist = np.zeros((fk.N_IS, m_all), dtype=np.int64)
+    fs[fk.X] = np.tile(obs.xy_m[:, 0], 2)
+    fs[fk.Y] = np.tile(obs.xy_m[:, 1], 2)
+    fs[fk.WX] = np.tile(obs.wind_m_s[:, 0], 2)
+    fs[fk.WY] = np.tile(obs.wind_m_s[:, 1], 2)
+    fs[fk.CONC] = np.tile(obs.concentration, 2)
+    fs[fk.SIDE] = 1.0
+    ist[fk.START_STEP] = -1
+    ist[fk.END_STEP] = n_steps
+    seeds = np.tile(np.asarray(fw.navigator.state.seeds, dtype=np.uint64), 2)
+    field_of = np.tile(np.asarray(env.field_of, dtype=np.int64), 2)
+    nav = np.array([_nav_row(p) for p in navigators], dtype=np.float64)
+    with np.errstate(over="ignore"):
+        growth = np.stack(
+            [
+                p.cast_growth ** np.arange(n_steps + 2, dtype=float)
+                if p.cast is CastVariant.EXPANDING
+                else np.ones(n_steps + 2)
+                for p in navigators
+            ]
+        )
+
+    pp = puffs.params
+    wp = wind.params
+    rms = wp.fluctuation_rms_m_s
+    cst = np.zeros(17)
+    cst[fk.K_DT] = dt
+    cst[fk.K_THR] = puffs.threshold
+    cst[fk.K_BAND] = plume_mod._EXACT_BAND
+    cst[fk.K_MASS] = pp.puff_mass
+    cst[fk.K_NORM] = plume_mod._NORM
+    cst[fk.K_AH] = puffs.a_h
+    cst[fk.K_AZ] = puffs.a_z
+    cst[fk.K_BH] = pp.growth_exponent_h
+    cst[fk.K_BZ] = pp.growth_exponent_z
+    cst[fk.K_DZ] = 0.0 - pp.source_height_m
+    cst[fk.K_PERIOD] = pp.release_period_s
+    cst[fk.K_U] = wp.mean_speed_m_s
+    cst[fk.K_MEANDER_A] = wp.meander_amplitude_m_s
+    cst[fk.K_MEANDER_P] = wp.meander_period_s
+    cst[fk.K_RMS] = rms
+    cst[fk.K_FLOOR] = puffs.threshold * (1e-3 * plume_mod._EXACT_BAND)
+    cst[fk.K_RETIRE_EVERY] = plume_mod._RETIRE_EVERY_S
+
+    lst = np.zeros(3)
+    lst[fk.L_PUFF_T] = puffs.t_s
+    lst[fk.L_NEXT_RETIRE] = puffs._next_retire_s
+    lc = np.zeros(12, dtype=np.int64)
+    lc[fk.C_ENTRY] = fk.AT_DECIDE
+    lc[fk.C_N_STEPS] = n_steps
+    lc[fk.C_MIN_HITS] = min_hits
+    lc[fk.C_NEXT_RELEASE] = puffs._next_release
+
+    n_p0 = puffs.n_puffs
+    cap = max(_PUFF_ROOM, 2 * n_p0)
+    pxy = np.zeros((n_f, cap, 2))
+    rel_t = np.zeros(cap)
+    pxy[:, :n_p0] = puffs.xy
+    rel_t[:n_p0] = puffs.release_t_s
+    lc[fk.C_PS], lc[fk.C_PE] = 0, n_p0
+    order = np.zeros((n_f, cap), dtype=np.int64)
+
+    n_per = k_half // n_f
+    if rms > 0:
+        draws = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
+    else:
+        draws = np.zeros((n_f, 2 * n_per + 2))
+
+    traj = np.empty((n_steps + 1, m_all, 2))
+    traj[0, :, 0] = fs[fk.X]
+    traj[0, :, 1] = fs[fk.Y]
+    onset = np.zeros((n_steps + 1, max(n_track, 1)), dtype=np.bool_)
+    exact_idx = np.zeros(m_all, dtype=np.int64)
+
+    def sync_puffs() -> None:
+        ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
+        puffs.t_s = float(lst[fk.L_PUFF_T])
+        puffs.release_t_s = rel_t[ps:pe].copy()
+        puffs.xy = np.ascontiguousarray(pxy[:, ps:pe])
+
+    reported = 0
+    next_report = _PROGRESS_EVERY
+    while True:
+        status = fk.run(
+            fs,
+            ist,
+            seeds,
+            field_of,
+            nav,
+            growth,
+            cst,
+            lst,
+            lc,
+            pxy,
+            rel_t,
+            wind.gust_start_s,
+            wind.gust_hold_s,
+            wind.gust_amplitude_m_s,
+            wind.meander_phase,
+            draws,
+            traj,
+            onset,
+            n_track,
+            exact_idx,
+            order,
+        )
+        if status == fk.DONE:
+            break
+        if status == fk.RETIRE:
+            sync_puffs()
+            lc[fk.C_PS] += puffs.n_retirable()
+        elif status == fk.EXACT:
+            sync_puffs()
+            for i in exact_idx[: int(lc[fk.C_N_EXACT])]:
+                xy = np.array([fs[fk.X, i], fs[fk.Y, i]])
+                fs[fk.CONC, i] = reference_concentration(puffs, int(field_of[i]), xy, 0.0)
+        elif status == fk.DRAWS:
+            pos = int(lc[fk.C_POS])
+            fresh = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
+            draws = np.concatenate([draws[:, pos:], fresh], axis=1)
+            lc[fk.C_POS] = 0
+        elif status == fk.ROOM:
+            ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
+            live = pe - ps
+            cap = max(2 * cap, 2 * live + 64)
+            new_xy = np.zeros((n_f, cap, 2))
+            new_t = np.zeros(cap)
+            new_xy[:, :live] = pxy[:, ps:pe]
+            new_t[:live] = rel_t[ps:pe]
+            pxy, rel_t = new_xy, new_t
+            order = np.zeros((n_f, cap), dtype=np.int64)
+            lc[fk.C_PS], lc[fk.C_PE] = 0, live
+            lc[fk.C_ORDER_N] = 0
+        if on_progress is not None and lc[fk.C_STEP] >= next_report:
+            next_report += _PROGRESS_EVERY
+            n_done = int(ist[fk.DONE_F].sum())
+            if n_done > reported:
+                on_progress(n_done - reported)
+                reported = n_done
+    if on_progress is not None:
+        on_progress(m_all - reported)
+
+    out = []
+    done = ist[fk.DONE_F] == 1
+    for p in range(2):
+        sl = slice(p * k_half, (p + 1) * k_half)
+        d = done[sl]
+        counters = {
+            "search_cycles": np.where(d, fs[fk.F_CYCLES, sl], fs[fk.CYCLES, sl]),
+            "counter_turns": np.where(d, fs[fk.F_TURNS, sl], fs[fk.TURNS, sl]),
+            "search_time_s": np.where(d, fs[fk.F_SEARCH_T, sl], fs[fk.SEARCH_T, sl]),
+            "detections": np.where(d, ist[fk.F_DETECTIONS, sl], ist[fk.DETECTIONS, sl]).astype(float),
+        }
+        out.append(
+            {
+                "traj": traj[:, sl],
+                "start_step": ist[fk.START_STEP, sl].copy(),
+                "end_step": ist[fk.END_STEP, sl].copy(),
+                "started": ist[fk.STARTED, sl] == 1,
+                "counters": counters,
+                "onset": onset if p == 0 else None,
+            }
+        )
+    return {"passes": out}
