@@ -409,10 +409,8 @@ class PuffField:
         amp, ih, iz = self._terms()
         dz = float(z_m) - self.params.source_height_m
         out = kernels.dense_concentration(self.xy[:, :, 0], self.xy[:, :, 1], amp, ih, iz, q, dz)
-        close = self._near_threshold(out)
-        if close.any():
-            for f, i in zip(*np.nonzero(close), strict=False):
-                out[f, i] = reference_concentration(self, int(f), q[i], float(z_m))
+        for f, i in zip(*np.nonzero(self._near_threshold(out)), strict=False):
+            out[f, i] = reference_concentration(self, int(f), q[i], float(z_m))
         return out
 
     def _near_threshold(self, c: np.ndarray) -> np.ndarray:
@@ -466,8 +464,7 @@ class PuffField:
         return copy.copy(self)
 
     def puff_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per puff (P,): peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2) (Eq. 1's terms)."""
-        return self._terms()
+        return self._terms()  # (P,) peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2)
 
     def snapshot(self) -> dict:
         """Puff centres, ages and sigmas, for figures and ground truth."""

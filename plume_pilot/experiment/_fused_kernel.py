@@ -5,7 +5,7 @@ straight-upwind twins, which share the puffs and the wind draws) and the puffs, 
 step, until the batch ends or Python is needed: the puffs' retirement (every 0.5 s, numpy's
 arithmetic, ``sim.plume.PuffField.n_retirable``), an exact re-summation of a reading within
 the threshold's band (``sim.plume.reference_concentration``), more wind draws, or more puff
-room. Each step is the numpy reference's (``runner._fly``) operation for operation: the
+room. Each step is the numpy reference's (``batch._fly``) operation for operation: the
 same IEEE operations in the same order, where the reference's numpy functions give the
 scalar library's bits (``hypot``, ``sin``, ``cos``, tested); powers of the cast growth come
 from a table numpy computed. Readings are windowed sums with the scalar ``exp``: they equal
@@ -357,7 +357,7 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
 
 @_jit
 def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track):
-    """Step k of ``runner._fly``: detection, start, the navigator (``Navigator.step``), the
+    """Step k of ``batch._fly``: detection, start, the navigator (``Navigator.step``), the
     move and the crossing, for every flier not done."""
     m_all = fs.shape[1]
     k_half = m_all // 2

@@ -1,6 +1,6 @@
 """A batch flown in one compiled loop: both passes (the strategy and its straight-upwind
 twins) and the puffs, step after step (``_fused_kernel``), with the numpy reference
-(``runner._fly``) as its definition.
+(``batch._fly``) as its definition.
 
 Why both passes at once: the twins fly the same fields from the same starts with the same
 sensor, and the wind is drawn at every flier whatever it does, so the two passes consume
@@ -77,7 +77,7 @@ def fly_both(
     """Fly the batch ``fw`` (a ``runner.FieldWorld`` just reset) with ``navigators[0]`` and,
     as twins of the same fliers, ``navigators[1]``, for up to ``n_steps`` steps.
 
-    Returns per pass (index 0, 1) the arrays ``runner._fly`` derives its rows from:
+    Returns per pass (index 0, 1) the arrays ``batch._fly`` derives its rows from:
     ``traj`` (steps+1, K, 2), ``start_step``, ``end_step``, ``counters`` (dict of (K,)), and
     ``onset`` (steps+1, n_track) of pass 0's first ``n_track`` fliers.
     """

@@ -1,0 +1,386 @@
+"""One batch: fields flown by a strategy and by its straight-upwind twins.
+
+How a batch is flown (all fliers of its fields advance together): the environment
+(``env.FlierEnv``) reports each flier's wind and odour reading -> the sensor's detector
+(``plume_pilot.detector.OdourDetector``) turns readings into detections -> the navigator
+steps on all fliers -> the environment moves them at the commanded ground velocity and
+advances the puffs. Fliers start at rest at random positions in the start region; a flight
+ends when the flier crosses x = 0 (it is then frozen) or at the time limit. Fliers that
+never detect a puff are not flights: they are counted (n_never_started) and left out of
+every statistic, as in the paper.
+
+Two implementations of that loop: :func:`_fly`, one numpy step per call (the reference, and
+the path of whatever the compiled one does not support), and ``experiment.fused`` (both
+passes in one compiled loop), which gives the same rows bit for bit. Rows come from the
+trajectories through the shared ``metrics.flight_metrics`` either way.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from plume_pilot.detector import DetectorParams, OdourDetector
+from plume_pilot.experiment import fused
+from plume_pilot.experiment.env import FlierEnv, Observation, sense
+from plume_pilot.experiment.spec import (
+    Batch,
+    ExperimentSpec,
+    Group,
+    StartRegion,
+    field_seed,
+    field_seed_sequence,
+    field_streams,
+    success_column,
+)
+from plume_pilot.experiment.start import start_half_width as measured_start
+from plume_pilot.metrics import flight_metrics
+from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
+from sim.config import WorldConfig
+from sim.plume import PuffField, reference_threshold
+from sim.wind import WindField
+
+# Resampling interval of the paths kept for figures, s.
+_PATH_SAMPLE_S = 0.25
+_COUNTERS = ("search_cycles", "counter_turns", "search_time_s", "detections")
+
+
+# -- one batch ---------------------------------------------------------------------------------
+@dataclass
+class FieldWorld:
+    """The environment of ``F`` fields flown together and the policy flying it: the sensors'
+    detector and the navigator. ``obs`` is the environment's observation after reset."""
+
+    env: FlierEnv
+    navigator: Navigator
+    detector: OdourDetector
+    obs: Observation
+
+    @property
+    def wind(self) -> WindField:
+        return self.env.wind
+
+    @property
+    def puffs(self) -> PuffField:
+        return self.env.puffs
+
+    @property
+    def xy0(self) -> np.ndarray:
+        """(F*N, 2) start positions, m."""
+        return self.env.xy0
+
+    @property
+    def field_of(self) -> np.ndarray:
+        """(F*N,) index of each flier's field within the batch."""
+        return self.env.field_of
+
+
+def build_fields(
+    world: WorldConfig,
+    nav: NavigatorParams,
+    seed: int,
+    group: int,
+    fields: tuple[int, ...],
+    n_fliers: int,
+    start: StartRegion,
+    duration_s: float,
+    detector: DetectorParams | None = None,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None = None,
+) -> FieldWorld:
+    """Environment (reset) and policy of ``fields`` of ``group``; ``detector`` defaults to
+    the world's reference threshold. A virtual-plume start region is measured here
+    (``experiment.start``) unless ``start_half_width`` is given."""
+    det = (detector or DetectorParams()).with_threshold(reference_threshold(world.plume))
+    field_ss = [field_seed_sequence(seed, group, f) for f in fields]
+    if start_half_width is None:
+        start_half_width = measured_start(world, float(det.threshold), seed, start)
+    env = FlierEnv(world, n_fliers, start, duration_s, float(det.threshold), start_half_width)
+    obs, _ = env.reset(field_ss)
+    seeds = [flier_seeds(np.random.default_rng(field_streams(ss)[2]), n_fliers) for ss in field_ss]
+    k_all = len(fields) * n_fliers
+    return FieldWorld(env, Navigator(nav, np.concatenate(seeds)), OdourDetector(det, k_all), obs)
+
+
+def advance(
+    fw: FieldWorld, t_s: float, xy: np.ndarray, done: np.ndarray, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One step of every flier on state held by the caller (the benchmark's entry point;
+    :func:`run_batch` steps the environment itself): wind and readings at ``xy`` (K, 2) m,
+    detection (fliers not ``done``), navigator, positions at the commanded ground velocity,
+    then the puffs. Returns (detected (K,), new xy (K, 2))."""
+    wind, conc = sense(fw.env.flier_wind, fw.puffs, fw.field_of, t_s, xy, done)
+    det = fw.detector.update(conc)
+    vel = fw.navigator.step(t_s, det, wind).velocity_m_s
+    vel[done] = 0.0
+    new_xy = xy + vel * dt_s
+    fw.puffs.step(dt_s)
+    return det, new_xy
+
+
+def baseline_navigator(nav: NavigatorParams) -> NavigatorParams:
+    """The straight-upwind baseline flown beside ``nav``: same ground speed and wind floor."""
+    return NavigatorParams(
+        strategy=Strategy.UPWIND,
+        ground_speed_m_s=nav.ground_speed_m_s,
+        min_wind_m_s=nav.min_wind_m_s,
+        count_resolution_s=nav.count_resolution_s,
+    )
+
+
+def run_batch(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    on_progress: Callable[[int], None] | None = None,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict:
+    """Fly every flier of ``batch`` with the group's strategy, then again with the
+    straight-upwind baseline (``Strategy.UPWIND``) on the same fields, starts and sensor: the
+    world is the same draw for draw, since the fliers' wind is drawn at every flier whatever
+    it does. Returns the rows of both (``baseline`` False/True; field by field, the
+    strategy's fliers then their twins, so the order does not depend on the batching) and
+    the strategy's sample paths for figures.
+
+    ``on_progress(n)`` is told of flights as they end (crossings every 200 steps, the rest
+    at the end of each pass); the counts add up to twice the batch's fliers.
+    """
+    t_begin = time.perf_counter()
+    if start_half_width is None:
+        start_half_width = measured_start(group.world, float(group.detector.threshold), seed, spec.start)
+    base = baseline_navigator(group.navigator)
+    if fused.supported(group.world, group.detector):
+        rows, paths, base_rows = _fly_fused(spec, group, batch, seed, base, start_half_width, on_progress)
+    else:
+        rows, paths = _fly(spec, group, batch, seed, group.navigator, start_half_width, on_progress, True)
+        base_rows, _ = _fly(spec, group, batch, seed, base, start_half_width, on_progress, False)
+    for r in rows:
+        r["baseline"] = False
+    for r in base_rows:
+        r["baseline"] = True
+    both = sorted(rows + base_rows, key=lambda r: (r["field"], r["baseline"], r["flier"]))
+    return {"batch": batch.index, "rows": both, "paths": paths, "compute_s": time.perf_counter() - t_begin}
+
+
+def _fly_fused(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    base: NavigatorParams,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None,
+    on_progress: Callable[[int], None] | None,
+) -> tuple[list[dict], list[dict], list[dict]]:
+    """Both passes in the compiled loop (``experiment.fused``): the strategy's rows and
+    sample paths, and the baseline's rows, as two :func:`_fly` calls give them."""
+    n = spec.fliers_per_field
+    fw = build_fields(
+        group.world,
+        group.navigator,
+        seed,
+        group.index,
+        batch.fields,
+        n,
+        spec.start,
+        spec.time_limit_s,
+        detector=group.detector,
+        start_half_width=start_half_width,
+    )
+    keep = batch.fields[0] == 0 and spec.sample_paths > 0
+    n_steps = fw.env.max_steps
+    res = fused.fly_both(
+        fw, (group.navigator, base), group.detector.min_hits, n_steps, n if keep else 0, on_progress
+    )
+    out = []
+    for p, pas in enumerate(res["passes"]):
+        out.append(
+            _rows_and_paths(
+                spec,
+                group,
+                batch,
+                seed,
+                fw.xy0,
+                pas["traj"],
+                pas["start_step"],
+                pas["end_step"],
+                pas["counters"],
+                pas["onset"],
+                pas["started"],
+                n_steps,
+                group.world.dt_s,
+                keep and p == 0,
+            )
+        )
+    return out[0][0], out[0][1], out[1][0]
+
+
+def _fly(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    navigator: NavigatorParams,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None,
+    on_progress: Callable[[int], None] | None,
+    keep_paths: bool,
+) -> tuple[list[dict], list[dict]]:
+    """One pass over ``batch`` with ``navigator``: rows and (if ``keep_paths``) sample paths.
+
+    The whole trajectory is kept (float64, (steps+1, F*N, 2)) so metrics come from the
+    shared ``metrics.flight_metrics``: 10 fields x 100 fliers x 6000 steps is ~100 MB.
+    """
+    n = spec.fliers_per_field
+    fw = build_fields(
+        group.world,
+        navigator,
+        seed,
+        group.index,
+        batch.fields,
+        n,
+        spec.start,
+        spec.time_limit_s,
+        detector=group.detector,
+        start_half_width=start_half_width,
+    )
+    env, nav, detector = fw.env, fw.navigator, fw.detector
+    nf = len(batch.fields)
+    k_all = nf * n
+    dt = group.world.dt_s
+    n_steps = env.max_steps
+    traj = np.empty((n_steps + 1, k_all, 2))
+    onset_log = np.zeros((n_steps + 1, k_all), dtype=bool)
+    obs = fw.obs
+    traj[0] = obs.xy_m
+    started = np.zeros(k_all, dtype=bool)
+    done = np.zeros(k_all, dtype=bool)
+    start_step = np.full(k_all, -1, dtype=np.int64)
+    end_step = np.full(k_all, n_steps, dtype=np.int64)
+    final_counters = {c: np.zeros(k_all) for c in _COUNTERS}
+    prev_det = np.zeros(k_all, dtype=bool)
+    last = n_steps
+    reported = 0
+    for k in range(n_steps):
+        det = detector.update(obs.concentration)
+        newly = det & ~started
+        start_step[newly] = k
+        started |= det
+        onset_log[k] = det & ~prev_det
+        prev_det = det
+        vel = nav.step(obs.t_s, det, obs.wind_m_s).velocity_m_s
+        obs, _, ended, _, _ = env.step(vel)
+        crossed = ended & started
+        if crossed.any():
+            # Counters as of the crossing: the navigator keeps stepping frozen fliers.
+            for c in _COUNTERS:
+                final_counters[c][crossed] = getattr(nav.state, c)[crossed]
+            end_step[crossed] = k + 1
+            done |= crossed
+        traj[k + 1] = obs.xy_m
+        if done.all():
+            last = k + 1
+            break
+        if on_progress is not None and k % 200 == 199:
+            n_done = int(done.sum())
+            if n_done > reported:
+                on_progress(n_done - reported)
+                reported = n_done
+    if on_progress is not None:
+        on_progress(k_all - reported)
+    for c in _COUNTERS:
+        still = ~done
+        final_counters[c][still] = getattr(nav.state, c)[still]
+
+    end_step = np.minimum(end_step, last)
+    return _rows_and_paths(
+        spec,
+        group,
+        batch,
+        seed,
+        fw.xy0,
+        traj,
+        start_step,
+        end_step,
+        final_counters,
+        onset_log,
+        started,
+        last,
+        dt,
+        keep_paths,
+    )
+
+
+def _rows_and_paths(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    xy0: np.ndarray,
+    traj: np.ndarray,
+    start_step: np.ndarray,
+    end_step: np.ndarray,
+    final_counters: dict[str, np.ndarray],
+    onset_log: np.ndarray | None,
+    started: np.ndarray,
+    last: int,
+    dt: float,
+    keep_paths: bool,
+) -> tuple[list[dict], list[dict]]:
+    """The rows of one pass (and its sample paths) from its trajectories (steps+1, K, 2)."""
+    n = spec.fliers_per_field
+    k_all = traj.shape[1]
+    t_axis = np.arange(last + 1) * dt
+
+    rows = []
+    for i in range(k_all):
+        f = batch.fields[i // n]
+        s0, s1 = int(start_step[i]), int(end_step[i])
+        if s0 >= 0:
+            m = flight_metrics(t_axis[s0 : s1 + 1], traj[s0 : s1 + 1, i], t_axis[s0])
+        else:
+            m = flight_metrics(t_axis[:1], traj[:1, i], None)
+        row = {
+            "group": group.index,
+            "field": f,
+            "flier": i % n,
+            "field_seed": field_seed(seed, group.index, f),
+            "x0_m": float(xy0[i, 0]),
+            "y0_m": float(xy0[i, 1]),
+            "started": bool(m.started),
+            "t_start_s": float(t_axis[s0]) if s0 >= 0 else float("nan"),
+            "crossed": bool(m.crossed),
+            "crossing_y_m": m.crossing_y_m,
+            "trajectory_length_m": m.trajectory_length_m,
+            "flight_time_s": m.flight_time_s,
+            "lateral_deviation": m.lateral_deviation,
+            "search_time_s": float(final_counters["search_time_s"][i]),
+            "search_cycles": float(final_counters["search_cycles"][i]),
+            "counter_turns": float(final_counters["counter_turns"][i]),
+            "detections": int(final_counters["detections"][i]),
+        }
+        for r in spec.radii_m:
+            row[success_column(r)] = bool(m.success(r))
+        rows.append(row)
+
+    # Sample paths (Fig. 4): the first started fliers of the batch's first field.
+    paths = []
+    if keep_paths and batch.fields[0] == 0 and spec.sample_paths:
+        stride = max(1, int(round(_PATH_SAMPLE_S / dt)))
+        for i in np.nonzero(started[:n])[0][: spec.sample_paths]:
+            s0, s1 = int(start_step[i]), int(end_step[i])
+            ks = np.unique(np.append(np.arange(s0, s1 + 1, stride), s1))
+            on = np.nonzero(onset_log[s0 : s1 + 1, i])[0] + s0
+            paths.append(
+                {
+                    "flier": int(i),
+                    "t_s": t_axis[ks].tolist(),
+                    "x_m": traj[ks, i, 0].tolist(),
+                    "y_m": traj[ks, i, 1].tolist(),
+                    "detect_x_m": traj[on, i, 0].tolist(),
+                    "detect_y_m": traj[on, i, 1].tolist(),
+                    "success": rows[i][success_column(max(spec.radii_m))],
+                }
+            )
+    return rows, paths
