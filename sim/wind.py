@@ -139,7 +139,8 @@ class WindField:
 
     def gust(self, t_s: float) -> np.ndarray:
         """U_g(t) per field, m/s, shape (F,). The latest-started active gust wins."""
-        if self.gust_start_s.shape[1] == 0:
+        if self.gust_start_s.shape[1] == 0 or not self.gust_amplitude_m_s.any():
+            # No gust (or all of amplitude 0, whose +-0 add nothing to U): zero, as below.
             return np.zeros(self.n_fields)
         active = (self.gust_start_s <= t_s) & (t_s < self.gust_start_s + self.gust_hold_s)
         # Starts are sorted, so the last active column is the latest-started gust.

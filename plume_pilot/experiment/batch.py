@@ -36,6 +36,7 @@ from plume_pilot.experiment.spec import (
     field_streams,
     success_column,
 )
+from plume_pilot.experiment.start import measure_start_plume
 from plume_pilot.experiment.start import start_half_width as measured_start
 from plume_pilot.metrics import flight_metrics
 from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
@@ -143,14 +144,21 @@ def run_batch(
     world is the same draw for draw, since the fliers' wind is drawn at every flier whatever
     it does. Returns the rows of both (``baseline`` False/True; field by field, the
     strategy's fliers then their twins, so the order does not depend on the batching) and
-    the strategy's sample paths for figures.
+    the strategy's sample paths for figures, and the summary of the virtual plume measured for
+    the start region (None when ``start_half_width`` is given or the region is fixed).
 
     ``on_progress(n)`` is told of flights as they end (crossings every 200 steps, the rest
     at the end of each pass); the counts add up to twice the batch's fliers.
     """
     t_begin = time.perf_counter()
-    if start_half_width is None:
-        start_half_width = measured_start(group.world, float(group.detector.threshold), seed, spec.start)
+    plume_summary = None
+    if start_half_width is None and spec.start.uses_virtual_plume:
+        # Measured here, in the worker (once per world and process: it is cached), so the
+        # worlds of an experiment are measured in parallel; the summary goes to the report.
+        st = spec.start
+        vp = measure_start_plume(group.world, float(group.detector.threshold), seed, st.x_min_m, st.x_max_m)
+        start_half_width = (vp.x_m, vp.half_width_m)
+        plume_summary = vp.summary()
     base = baseline_navigator(group.navigator)
     if fused.supported(group.world, group.detector):
         rows, paths, base_rows = _fly_fused(spec, group, batch, seed, base, start_half_width, on_progress)
@@ -162,7 +170,13 @@ def run_batch(
     for r in base_rows:
         r["baseline"] = True
     both = sorted(rows + base_rows, key=lambda r: (r["field"], r["baseline"], r["flier"]))
-    return {"batch": batch.index, "rows": both, "paths": paths, "compute_s": time.perf_counter() - t_begin}
+    return {
+        "batch": batch.index,
+        "rows": both,
+        "paths": paths,
+        "compute_s": time.perf_counter() - t_begin,
+        "virtual_plume": plume_summary,
+    }
 
 
 def _fly_fused(

@@ -166,9 +166,15 @@ def run_experiment(
             todo = [b for b in batches if b.index not in done]
             # Every batch flies the strategy and the straight-upwind baseline.
             n_of = {b.index: 2 * len(b.fields) * spec.fliers_per_field for b in batches}
-            # The start region's width, measured once per distinct world (experiment.start).
-            plumes = start_plumes(spec, groups, seed)
-            widths = {g: (None if vp is None else (vp.x_m, vp.half_width_m)) for g, vp in plumes.items()}
+            # The start region's width is measured by the batches themselves, once per world
+            # and worker (experiment.start), so distinct worlds are measured in parallel.
+            plume_summaries: dict[int, dict] = {}
+
+            def keep(res: dict) -> None:
+                if res.get("virtual_plume") is not None:
+                    plume_summaries[batches[res["batch"]].group] = res["virtual_plume"]
+                store.add(res)
+
             prog = progress or Progress(sum(n_of.values()))
             prog.start(sum(n_of[i] for i in done))
             if workers is None:
@@ -176,9 +182,9 @@ def run_experiment(
             workers = max(1, min(workers, len(todo) or 1))
             if stop_after_batches is not None:
                 todo = todo[:stop_after_batches]
-            tasks = [(spec, groups[b.group], b, seed, widths[b.group]) for b in todo]
+            tasks = [(spec, groups[b.group], b, seed, None) for b in todo]
             if backend is not None:
-                backend.run(_run_batch_task, tasks, store.add, prog.update, interrupts)
+                backend.run(_run_batch_task, tasks, keep, prog.update, interrupts)
             elif workers == 1:
                 for b in todo:
                     res = run_batch(
@@ -187,12 +193,11 @@ def run_experiment(
                         b,
                         seed,
                         on_progress=prog.update,
-                        start_half_width=widths[b.group],
                     )
                     with interrupts.deferred():
-                        store.add(res)
+                        keep(res)
             else:
-                run_in_workers(_run_batch_task, tasks, workers, store.add, prog.update, interrupts)
+                run_in_workers(_run_batch_task, tasks, workers, keep, prog.update, interrupts)
         except ExperimentInterrupted as e:
             raise ExperimentInterrupted(
                 e.signum,
@@ -218,9 +223,21 @@ def run_experiment(
                 wall_time_s=time.monotonic() - t0,
                 compute_s=store.compute_s(),
                 paths=store.sample_paths(),
-                virtual_plumes={g: (None if vp is None else vp.summary()) for g, vp in plumes.items()},
+                virtual_plumes=_virtual_plumes(spec, groups, seed, plume_summaries),
             )
     return store.out
+
+
+def _virtual_plumes(
+    spec: ExperimentSpec, groups: list[Group], seed: int, measured: dict[int, dict]
+) -> dict[int, dict | None]:
+    """Each group's virtual-plume summary: as its batches measured it, else (batches of an
+    earlier invocation, resumed) measured here."""
+    if not spec.start.uses_virtual_plume:
+        return {g.index: None for g in groups}
+    missing = [g for g in groups if g.index not in measured]
+    here = {g: vp.summary() for g, vp in start_plumes(spec, missing, seed).items()}
+    return {g.index: measured.get(g.index, here.get(g.index)) for g in groups}
 
 
 def _snapshot_group(groups: list[Group]) -> int:
