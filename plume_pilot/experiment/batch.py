@@ -38,8 +38,9 @@ from plume_pilot.experiment.spec import (
 )
 from plume_pilot.experiment.start import measure_start_plume
 from plume_pilot.experiment.start import start_half_width as measured_start
-from plume_pilot.metrics import flight_metrics
+from plume_pilot.metrics import FlightMetrics, flight_metrics
 from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
+from sim import kernels
 from sim.config import WorldConfig
 from sim.plume import PuffField, reference_threshold
 from sim.wind import WindField
@@ -326,6 +327,41 @@ def _fly(
     )
 
 
+def _batch_metrics(
+    traj: np.ndarray, start_step: np.ndarray, end_step: np.ndarray, t_axis: np.ndarray, dt: float
+) -> list[FlightMetrics]:
+    """``metrics.flight_metrics`` of every flier (compiled when the kernels are: the same bits)."""
+    k_all = traj.shape[1]
+    if kernels.backend() != "compiled":
+        out = []
+        for i in range(k_all):
+            s0, s1 = int(start_step[i]), int(end_step[i])
+            if s0 >= 0:
+                out.append(flight_metrics(t_axis[s0 : s1 + 1], traj[s0 : s1 + 1, i], t_axis[s0]))
+            else:
+                out.append(flight_metrics(t_axis[:1], traj[:1, i], None))
+        return out
+    from plume_pilot.experiment._metrics_kernel import batch_metrics
+
+    mf = np.empty((4, k_all))
+    mb = np.empty((2, k_all), dtype=np.int64)
+    batch_metrics(
+        traj,
+        np.asarray(start_step, dtype=np.int64),
+        np.asarray(end_step, dtype=np.int64),
+        float(dt),
+        1.0,
+        mf,
+        mb,
+    )
+    return [
+        FlightMetrics(
+            bool(mb[0, i]), bool(mb[1, i]), float(mf[0, i]), float(mf[1, i]), float(mf[2, i]), float(mf[3, i])
+        )
+        for i in range(k_all)
+    ]
+
+
 def _rows_and_paths(
     spec: ExperimentSpec,
     group: Group,
@@ -347,19 +383,18 @@ def _rows_and_paths(
     k_all = traj.shape[1]
     t_axis = np.arange(last + 1) * dt
 
+    metrics = _batch_metrics(traj, start_step, end_step, t_axis, dt)
+    seeds = {f: field_seed(seed, group.index, f) for f in batch.fields}
     rows = []
     for i in range(k_all):
         f = batch.fields[i // n]
-        s0, s1 = int(start_step[i]), int(end_step[i])
-        if s0 >= 0:
-            m = flight_metrics(t_axis[s0 : s1 + 1], traj[s0 : s1 + 1, i], t_axis[s0])
-        else:
-            m = flight_metrics(t_axis[:1], traj[:1, i], None)
+        s0 = int(start_step[i])
+        m = metrics[i]
         row = {
             "group": group.index,
             "field": f,
             "flier": i % n,
-            "field_seed": field_seed(seed, group.index, f),
+            "field_seed": seeds[f],
             "x0_m": float(xy0[i, 0]),
             "y0_m": float(xy0[i, 1]),
             "started": bool(m.started),
