@@ -112,7 +112,33 @@ def bench_runner(
             np.array_equal(runs["compiled"]["xy"], runs["numpy"]["xy"])
         )
     res["same positions after brute-force steps"] = all(r["same"] for r in runs.values())
+    if "compiled" in runs:
+        fused_rate = _fused_rate(n_fields, n_fliers, steps, warm_s, seed)
+        res["fused batch loop flier-steps/s (both passes)"] = fused_rate
+        res["speed-up (fused loop / brute force)"] = fused_rate / brute
     return res
+
+
+def _fused_rate(n_fields: int, n_fliers: int, steps: int, warm_s: float, seed: int) -> float:
+    """Flier-steps/s of the compiled batch loop (``experiment.fused``: a strategy pass and its
+    upwind twins) from the same warmed field and in-plume positions as the brute force, over
+    ``steps`` steps, retirement and exact re-summations included (it runs the whole loop, so
+    the rate is wall time over all steps, not a median step)."""
+    from plume_pilot.experiment import batch, fused
+    from plume_pilot.experiment.env import Observation, sense
+
+    fw0, xy0, t0, dt = _warm_field(n_fields, n_fliers, warm_s, seed)
+    navs = (fw0.navigator.params, batch.baseline_navigator(fw0.navigator.params))
+    walls = []
+    for n in (2, steps):  # the first call loads the compiled loop
+        fw = copy.deepcopy(fw0)
+        frozen = np.zeros(xy0.shape[0], dtype=bool)
+        wind, conc = sense(fw.env.flier_wind, fw.puffs, fw.field_of, t0, xy0, frozen)
+        fw.obs = Observation(t0, xy0.copy(), wind, conc)
+        tic = time.perf_counter()
+        fused.fly_both(fw, navs, 1, n, 0)
+        walls.append(time.perf_counter() - tic)
+    return 2 * xy0.shape[0] * steps / walls[-1]
 
 
 def _bench_runner(
