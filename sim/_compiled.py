@@ -9,6 +9,8 @@ equal the scalar ones, so code that must match numpy leaves those to numpy.
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -215,3 +217,35 @@ def pairwise_sum(a, s, n):
             top += 1
             st_s[top], st_n[top], st_state[top] = cs, cn, 0
     return result
+
+
+@_jit
+def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor):
+    """``sim.retire._total_below``'s bound (its largest cell over fields), with the scalar
+    ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps each)."""
+    n_f, n_p = xs.shape
+    n_cells = edges.size - 1
+    sqp = math.sqrt(p)
+    e_half = math.exp(-p / 2)
+    best = -np.inf
+    for f in range(n_f):
+        lo = np.searchsorted(xs[f], xj[f] - w - max_reach, side="left")
+        hi = np.searchsorted(xs[f], xj[f] + w + max_reach, side="right")
+        for c in range(n_cells):
+            c_lo = xj[f] + w * edges[c]
+            c_hi = xj[f] + w * edges[c + 1]
+            b = 0.0
+            for a in range(lo, hi):
+                j = order[f, a]
+                px = xs[f, a]
+                d = max(0.0, max(c_lo - px, px - c_hi))
+                s_star = d / sqp
+                if s_star <= sh[j]:
+                    q = d / sh[j]
+                    b += amp[j] * math.exp(-0.5 * (q * q))
+                else:
+                    b += amp[j] * (sh[j] / max(s_star, sh[j])) ** p * e_half
+            b += floor
+            if b > best:
+                best = b
+    return best

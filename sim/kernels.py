@@ -169,7 +169,14 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
     if not _jitted:
         from sim import _compiled as c
 
-        _jitted = (c.window_terms, c.segment_sums, c.grid_add, c.dense_exponents, c.scaled_row_sums)
+        _jitted = (
+            c.window_terms,
+            c.segment_sums,
+            c.grid_add,
+            c.dense_exponents,
+            c.scaled_row_sums,
+            c.retire_bound,
+        )
     return _jitted
 
 
@@ -243,3 +250,33 @@ def dense_concentration(
     live = expo < _EXP_ZERO
     e[live] = np.exp(-expo[live])
     return c[4](e, np.ascontiguousarray(amp, dtype=np.float64))
+
+
+def retire_bound(
+    xs: np.ndarray,
+    order: np.ndarray,
+    xj: np.ndarray,
+    w: float,
+    max_reach: float,
+    edges: np.ndarray,
+    amp: np.ndarray,
+    sh: np.ndarray,
+    p: float,
+    floor: float,
+) -> float:
+    """The retirement bound of ``sim.retire`` (largest over fields and cells), compiled: equal
+    to numpy's to ~1e-13 relative, so it decides except within a band of the margin."""
+    return float(
+        _compiled()[5](
+            np.ascontiguousarray(xs, dtype=np.float64),
+            np.ascontiguousarray(order, dtype=np.int64),
+            np.ascontiguousarray(xj, dtype=np.float64),
+            float(w),
+            float(max_reach),
+            np.ascontiguousarray(edges, dtype=np.float64),
+            np.ascontiguousarray(amp, dtype=np.float64),
+            np.ascontiguousarray(sh, dtype=np.float64),
+            float(p),
+            float(floor),
+        )
+    )

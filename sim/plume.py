@@ -81,7 +81,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim import kernels
+from sim import kernels, retire
 from sim.errors import ParameterError
 from sim.wind import FluctuationModel, PointWind, WindField
 
@@ -279,85 +279,17 @@ class PuffField:
     def reach_m(self, amp: np.ndarray, sigma_h_m: np.ndarray) -> np.ndarray:
         """Per puff: the distance beyond which it now adds less than ``_NEGLIGIBLE * C*``, m
         (0 if it adds less anywhere)."""
-        with np.errstate(divide="ignore"):
-            lg = np.log(amp / (_NEGLIGIBLE * self.threshold))
-        return sigma_h_m * np.sqrt(2.0 * np.maximum(lg, 0.0))
+        return retire.reach_m(amp, sigma_h_m, _NEGLIGIBLE * self.threshold)
 
     def future_max(self, amp: np.ndarray, sigma_h_m: np.ndarray, d_m: np.ndarray) -> np.ndarray:
         """The largest concentration a puff can add at horizontal distance ``d_m`` from its
         centre, now or at any later age (its peak falls as sigma^-p while it spreads)."""
-        p = self._growth_power()
-        s_star = d_m / math.sqrt(p)
-        now = amp * np.exp(-0.5 * (d_m / sigma_h_m) ** 2)
-        ratio = sigma_h_m / np.maximum(s_star, sigma_h_m)
-        later = amp * ratio**p * math.exp(-p / 2)
-        return np.where(s_star <= sigma_h_m, now, later)
+        return retire.future_max(amp, sigma_h_m, d_m, self._growth_power())
 
     def n_retirable(self, max_n: int | None = None) -> int:
         """How many of the oldest puffs provably cannot change a detection (the bound of the
-        module docstring), at most ``max_n``; the newest puff is always kept."""
-        n_p = self.n_puffs
-        limit = n_p - 1 if max_n is None else min(max_n, n_p - 1)
-        if limit <= 0:
-            return 0
-        amp, ih, _iz = self._terms()
-        sh = np.sqrt(0.5 / ih)
-        thr = self.threshold
-        reach = self.reach_m(amp, sh)
-        max_reach = float(reach.max())
-        x = self.xy[:, :, 0]
-        order = np.argsort(x, axis=1, kind="stable")
-        xs = np.take_along_axis(x, order, axis=1)
-        edges = np.linspace(-1.0, 1.0, _RETIRE_CELLS + 1)
-        n = 0
-        while n < limit:
-            # Necessary: the puff's own peak (part of the total) is below the margin.
-            if amp[n] >= _RETIRE_MARGIN * thr:
-                break
-            w = reach[n]
-            if w > 0 and not self._total_below(n, w, max_reach, edges, amp, sh, reach, order, xs):
-                break
-            n += 1
-        return n
-
-    def _total_below(
-        self,
-        j: int,
-        w: float,
-        max_reach: float,
-        edges: np.ndarray,
-        amp: np.ndarray,
-        sh: np.ndarray,
-        reach: np.ndarray,
-        order: np.ndarray,
-        xs: np.ndarray,
-    ) -> bool:
-        """Whether the total over puff ``j``'s reach (+-w around its centre) is bounded below
-        the margin in every field."""
-        thr = self.threshold
-        xj = self.xy[:, j, 0]
-        # Puffs farther in x than w + max_reach add less than _NEGLIGIBLE C* each there.
-        lo = np.array(
-            [np.searchsorted(xs[f], xj[f] - w - max_reach, side="left") for f in range(self.n_fields)]
-        )
-        hi = np.array(
-            [np.searchsorted(xs[f], xj[f] + w + max_reach, side="right") for f in range(self.n_fields)]
-        )
-        width = int((hi - lo).max())
-        idx = lo[:, None] + np.arange(width)
-        valid = idx < hi[:, None]
-        idx = np.minimum(idx, self.n_puffs - 1)
-        pid = np.take_along_axis(order, idx, axis=1)  # (F, W) puff index
-        px = np.take_along_axis(xs, idx, axis=1)
-        cell_lo = xj[:, None] + w * edges[:-1]
-        cell_hi = xj[:, None] + w * edges[1:]
-        d = np.maximum(
-            0.0, np.maximum(cell_lo[:, :, None] - px[:, None, :], px[:, None, :] - cell_hi[:, :, None])
-        )
-        contrib = self.future_max(amp[pid][:, None, :], sh[pid][:, None, :], d)
-        bound = np.where(valid[:, None, :], contrib, 0.0).sum(axis=2)
-        bound = bound + self.n_puffs * _NEGLIGIBLE * thr
-        return bool(bound.max() < _RETIRE_MARGIN * thr)
+        module docstring, ``sim.retire``), at most ``max_n``; the newest puff is always kept."""
+        return retire.n_retirable(self, max_n, _NEGLIGIBLE, _RETIRE_MARGIN, _RETIRE_CELLS)
 
     # -- observation -------------------------------------------------------------------
     def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

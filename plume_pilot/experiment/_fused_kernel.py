@@ -437,18 +437,24 @@ def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, ons
                 _start_leg(fs, ist, nav, growth, p, i, t)
         ist[PHASE, i] = phase
         # Heading relative to the local wind (Navigator.step's last lines).
-        wx, wy = fs[WX, i], fs[WY, i]
-        speed = math.hypot(wx, wy)
-        calm = speed <= nav[p, P_MIN_WIND]
-        sp = 1.0 if calm else speed
-        ux = -wx / sp
-        uy = -wy / sp
-        ang = fs[SIDE, i] * fs[ALPHA, i] if phase == 3 else 0.0
-        cs, sn = math.cos(ang), math.sin(ang)
-        moving = phase != 0 and not calm
-        gs = nav[p, P_GS]
-        vx = (cs * ux - sn * uy) * gs if moving else 0.0
-        vy = (sn * ux + cs * uy) * gs if moving else 0.0
+        # A waiting flier does not move (its heading is not needed); off a cast leg the
+        # angle is 0, whose cosine and sine are exactly 1 and 0.
+        vx = 0.0
+        vy = 0.0
+        if phase != 0:
+            wx, wy = fs[WX, i], fs[WY, i]
+            speed = math.hypot(wx, wy)
+            if not speed <= nav[p, P_MIN_WIND]:
+                ux = -wx / speed
+                uy = -wy / speed
+                if phase == 3:
+                    ang = fs[SIDE, i] * fs[ALPHA, i]
+                    cs, sn = math.cos(ang), math.sin(ang)
+                else:
+                    cs, sn = 1.0, 0.0
+                gs = nav[p, P_GS]
+                vx = (cs * ux - sn * uy) * gs
+                vy = (sn * ux + cs * uy) * gs
         # FlierEnv.step: the move and the crossing of x = 0.
         x0 = fs[X, i]
         nx = x0 + vx * dt
