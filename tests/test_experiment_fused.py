@@ -173,3 +173,35 @@ def test_fast_virtual_plume_is_the_dense_reference(ti: float, backend: None) -> 
     np.testing.assert_allclose(
         a.mean_concentration, b.mean_concentration, rtol=1e-11, atol=1e-12 * a.threshold
     )
+
+
+@pytest.mark.parametrize("name", ["ti", "counter+min_hits"])
+def test_batches_too_big_to_keep_trajectories_give_the_same_rows(
+    name: str, backend: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Flown twice with the metrics accumulated step by step (no trajectory kept): the same
+    rows and paths as from the kept trajectories; flights long enough (150 s) for both
+    pairwise sums to have more than one leaf (> 128 terms)."""
+    from plume_pilot.experiment import batch
+
+    spec = ExperimentSpec(
+        name="stream",
+        n_fields=2,
+        fliers_per_field=15,
+        fields_per_batch=2,
+        time_limit_s=150.0,
+        start=StartRegion(y_half_width_m=0.5),
+        sample_paths=3,
+        **CASES[name],
+    )
+    groups = resolve_groups(spec)
+    kernels.set_backend("compiled")
+    for b in make_batches(spec, groups):
+        g = groups[b.group]
+        kept = run_batch(spec, g, b, 11)
+        monkeypatch.setattr(batch, "TRAJECTORY_BUDGET_BYTES", 0)
+        streamed = run_batch(spec, g, b, 11)
+        monkeypatch.undo()
+        assert max(r["flight_time_s"] for r in kept["rows"]) > 128 * 1.0
+        assert repr(streamed["rows"]) == repr(kept["rows"])
+        assert repr(streamed["paths"]) == repr(kept["paths"])

@@ -20,6 +20,8 @@ import math
 import numba
 import numpy as np
 
+from plume_pilot.experiment._stream_kernel import stream_step
+
 _jit = numba.njit(cache=True, nogil=True)
 
 # Status of a call: where it stopped.
@@ -36,8 +38,8 @@ AT_PUFFS = 2
 # Float state rows (fs) of the fliers.
 T_ONSET, T_C, SURGE_END, ALPHA, SIDE, LEG_START, LEG_LEN, CAST_START = 0, 1, 2, 3, 4, 5, 6, 7
 CYCLES, TURNS, SEARCH_T, X, Y, WX, WY, CONC = 8, 9, 10, 11, 12, 13, 14, 15
-F_CYCLES, F_TURNS, F_SEARCH_T = 16, 17, 18
-N_FS = 19
+F_CYCLES, F_TURNS, F_SEARCH_T, TX, YX = 16, 17, 18, 19, 20
+N_FS = 21
 # Int state rows (ist).
 PHASE, IN_PUFF, LEG_INDEX, DETECTIONS, CASTS, LEGS, STARTED, START_STEP = 0, 1, 2, 3, 4, 5, 6, 7
 END_STEP, DONE_F, RUN, PREV_DET, F_DETECTIONS = 8, 9, 10, 11, 12
@@ -48,41 +50,12 @@ P_STRATEGY, P_GS, P_LO, P_HI, P_COUNTER, P_CAST, P_RES, P_MIN_WIND = 0, 1, 2, 3,
 S_CROSSING, S_COUNTER, S_UPWIND = 0, 1, 2
 C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
 # Constants vector (cst).
-(
-    K_DT,
-    K_THR,
-    K_BAND,
-    K_MASS,
-    K_NORM,
-    K_AH,
-    K_AZ,
-    K_BH,
-    K_BZ,
-    K_DZ,
-    K_PERIOD,
-    K_U,
-    K_MEANDER_A,
-    K_MEANDER_P,
-    K_RMS,
-    K_FLOOR,
-    K_RETIRE_EVERY,
-) = range(17)
+K_DT, K_THR, K_BAND, K_MASS, K_NORM, K_AH, K_AZ, K_BH, K_BZ = range(9)
+K_DZ, K_PERIOD, K_U, K_MEANDER_A, K_MEANDER_P, K_RMS, K_FLOOR, K_RETIRE_EVERY = range(9, 17)
 # Loop state vector (lst, float64) and counters (lc, int64).
 L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
-(
-    C_STEP,
-    C_ENTRY,
-    C_PS,
-    C_PE,
-    C_NEXT_RELEASE,
-    C_POS,
-    C_N_STEPS,
-    C_MIN_HITS,
-    C_HAS_PREV,
-    C_N_EXACT,
-    C_ORDER_N,
-    C_ORDER_PE,
-) = range(12)
+C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)
+C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
 
 _EPS_S = 1e-9
 _U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -162,9 +135,17 @@ def run(
     n_track,
     exact_idx,
     order,
+    mode,
+    sf,
+    si,
+    tab,
+    s_out,
+    d_out,
 ):
     """Advance the batch; returns a status (module constants). ``lc[C_ENTRY]`` says where
-    step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2)."""
+    step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2).
+    ``mode`` 0 keeps every trajectory in ``traj``; 1 and 2 keep only the first
+    ``traj.shape[1]`` fliers' (the two runs of ``fused``), and 2 feeds ``_stream_kernel``."""
     m_all = fs.shape[1]
     k_half = m_all // 2
     n_f = pxy.shape[0]
@@ -201,7 +182,27 @@ def run(
         if entry == AT_DECIDE:
             if k >= n_steps:
                 return DONE
-            _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track)
+            _decide_and_move(
+                fs,
+                ist,
+                seeds,
+                nav,
+                growth,
+                lst,
+                lc,
+                k,
+                dt,
+                thr,
+                traj,
+                onset,
+                n_track,
+                mode,
+                sf,
+                si,
+                tab,
+                s_out,
+                d_out,
+            )
             lc[C_ENTRY] = AT_PUFFS
             entry = AT_PUFFS
             all_done = True
@@ -356,7 +357,9 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
 
 
 @_jit
-def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track):
+def _decide_and_move(
+    fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track, mode, sf, si, tab, s_out, d_out
+):
     """Step k of ``batch._fly``: detection, start, the navigator (``Navigator.step``), the
     move and the crossing, for every flier not done."""
     m_all = fs.shape[1]
@@ -457,8 +460,9 @@ def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, ons
                 vy = (sn * ux + cs * uy) * gs
         # FlierEnv.step: the move and the crossing of x = 0.
         x0 = fs[X, i]
+        y0 = fs[Y, i]
         nx = x0 + vx * dt
-        ny = fs[Y, i] + vy * dt
+        ny = y0 + vy * dt
         fs[X, i] = nx
         fs[Y, i] = ny
         if x0 > 0 and nx <= 0:
@@ -469,7 +473,16 @@ def _decide_and_move(fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, ons
                 fs[F_TURNS, i] = fs[TURNS, i]
                 fs[F_SEARCH_T, i] = fs[SEARCH_T, i]
                 ist[F_DETECTIONS, i] = ist[DETECTIONS, i]
-        traj[k + 1, i, 0] = nx
-        traj[k + 1, i, 1] = ny
+                # The crossing as metrics.crossing interpolates it.
+                f = x0 / (x0 - nx)
+                fs[TX, i] = k * dt + f * ((k + 1) * dt - k * dt)
+                fs[YX, i] = y0 + f * (ny - y0)
+        if mode == 2 and ist[STARTED, i]:
+            stream_step(
+                sf, si, tab, s_out, d_out, i, k, dt, ist[START_STEP, i], x0, y0, nx, ny, fs[TX, i], fs[YX, i]
+            )
+        if i < traj.shape[1]:
+            traj[k + 1, i, 0] = nx
+            traj[k + 1, i, 1] = ny
     lst[L_T_PREV] = t
     lc[C_HAS_PREV] = 1

@@ -48,6 +48,9 @@ from sim.wind import WindField
 # Resampling interval of the paths kept for figures, s.
 _PATH_SAMPLE_S = 0.25
 _COUNTERS = ("search_cycles", "counter_turns", "search_time_s", "detections")
+# Above this (trajectories of a batch's both passes, float64), a batch is flown twice
+# instead of keeping them (experiment.fused): the paper's batches (~190 MB) keep them.
+TRAJECTORY_BUDGET_BYTES = 256 * 2**20
 
 
 # -- one batch ---------------------------------------------------------------------------------
@@ -206,8 +209,32 @@ def _fly_fused(
     )
     keep = batch.fields[0] == 0 and spec.sample_paths > 0
     n_steps = fw.env.max_steps
+    # A batch whose trajectories would not fit the budget is flown twice instead, with its
+    # metrics accumulated step by step (the same bits; experiment.fused).
+    big = (n_steps + 1) * 2 * fw.xy0.shape[0] * 16 > TRAJECTORY_BUDGET_BYTES
+
+    def remake() -> FieldWorld:
+        return build_fields(
+            group.world,
+            group.navigator,
+            seed,
+            group.index,
+            batch.fields,
+            n,
+            spec.start,
+            spec.time_limit_s,
+            detector=group.detector,
+            start_half_width=start_half_width,
+        )
+
     res = fused.fly_both(
-        fw, (group.navigator, base), group.detector.min_hits, n_steps, n if keep else 0, on_progress
+        fw,
+        (group.navigator, base),
+        group.detector.min_hits,
+        n_steps,
+        n if keep else 0,
+        on_progress,
+        remake=remake if big else None,
     )
     out = []
     for p, pas in enumerate(res["passes"]):
@@ -227,6 +254,7 @@ def _fly_fused(
                 n_steps,
                 group.world.dt_s,
                 keep and p == 0,
+                pas.get("metrics"),
             )
         )
     return out[0][0], out[0][1], out[1][0]
@@ -377,13 +405,30 @@ def _rows_and_paths(
     last: int,
     dt: float,
     keep_paths: bool,
+    metrics_arrays: dict[str, np.ndarray] | None = None,
 ) -> tuple[list[dict], list[dict]]:
-    """The rows of one pass (and its sample paths) from its trajectories (steps+1, K, 2)."""
+    """The rows of one pass (and its sample paths) from its trajectories (steps+1, K, 2), or
+    from its metrics (``metrics_arrays``, FlightMetrics fields as arrays; ``traj`` then holds
+    only the fliers whose paths are kept)."""
     n = spec.fliers_per_field
-    k_all = traj.shape[1]
+    k_all = start_step.shape[0]
     t_axis = np.arange(last + 1) * dt
 
-    metrics = _batch_metrics(traj, start_step, end_step, t_axis, dt)
+    if metrics_arrays is None:
+        metrics = _batch_metrics(traj, start_step, end_step, t_axis, dt)
+    else:
+        ma = metrics_arrays
+        metrics = [
+            FlightMetrics(
+                bool(ma["started"][i]),
+                bool(ma["crossed"][i]),
+                float(ma["crossing_y_m"][i]),
+                float(ma["trajectory_length_m"][i]),
+                float(ma["flight_time_s"][i]),
+                float(ma["lateral_deviation"][i]),
+            )
+            for i in range(k_all)
+        ]
     seeds = {f: field_seed(seed, group.index, f) for f in batch.fields}
     rows = []
     for i in range(k_all):

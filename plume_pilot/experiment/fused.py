@@ -73,6 +73,7 @@ def fly_both(
     n_steps: int,
     n_track: int,
     on_progress: Callable[[int], None] | None = None,
+    remake: Callable[[], object] | None = None,
 ) -> dict:
     """Fly the batch ``fw`` (a ``runner.FieldWorld`` just reset) with ``navigators[0]`` and,
     as twins of the same fliers, ``navigators[1]``, for up to ``n_steps`` steps.
@@ -80,7 +81,21 @@ def fly_both(
     Returns per pass (index 0, 1) the arrays ``batch._fly`` derives its rows from:
     ``traj`` (steps+1, K, 2), ``start_step``, ``end_step``, ``counters`` (dict of (K,)), and
     ``onset`` (steps+1, n_track) of pass 0's first ``n_track`` fliers.
+
+    With ``remake`` (a function giving the same batch afresh) no trajectory is kept: the
+    batch is flown a second time from ``remake()`` with the metrics accumulated step by step
+    (``_stream_kernel``), and each pass has ``metrics`` (FlightMetrics fields as arrays) and
+    ``traj`` of its first ``n_track`` fliers only (for the sample paths).
     """
+    if remake is None:
+        return _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, 0, None)
+    first = _fly(fw, navigators, min_hits, n_steps, n_track, None, 1, None)
+    stream = _stream_setup(first, fw.env.xy0, fw.env.dt_s, n_steps)
+    second = _fly(remake(), navigators, min_hits, n_steps, n_track, on_progress, 2, stream)
+    return _stream_results(second, stream)
+
+
+def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):  # noqa: ANN001, ANN202
     from plume_pilot.experiment import _fused_kernel as fk
 
     env = fw.env
@@ -161,9 +176,20 @@ def fly_both(
     else:
         draws = np.zeros((n_f, 2 * n_per + 2))
 
-    traj = np.empty((n_steps + 1, m_all, 2))
-    traj[0, :, 0] = fs[fk.X]
-    traj[0, :, 1] = fs[fk.Y]
+    n_keep = m_all if mode == 0 else n_track
+    traj = np.empty((n_steps + 1, n_keep, 2))
+    traj[0, :, 0] = fs[fk.X, :n_keep]
+    traj[0, :, 1] = fs[fk.Y, :n_keep]
+    if stream is None:
+        from plume_pilot.experiment import _stream_kernel as sk
+
+        stream = {
+            "sf": np.zeros((sk.N_SF, 1)),
+            "si": np.zeros((sk.N_SI, 1), dtype=np.int64),
+            "tab": np.zeros(1, dtype=np.int64),
+            "s_out": np.zeros(1),
+            "d_out": np.zeros(1),
+        }
     onset = np.zeros((n_steps + 1, max(n_track, 1)), dtype=np.bool_)
     exact_idx = np.zeros(m_all, dtype=np.int64)
 
@@ -198,6 +224,12 @@ def fly_both(
             n_track,
             exact_idx,
             order,
+            mode,
+            stream["sf"],
+            stream["si"],
+            stream["tab"],
+            stream["s_out"],
+            stream["d_out"],
         )
         if status == fk.DONE:
             break
@@ -248,7 +280,7 @@ def fly_both(
         }
         out.append(
             {
-                "traj": traj[:, sl],
+                "traj": traj[:, sl] if mode == 0 else (traj if p == 0 else traj[:, :0]),
                 "start_step": ist[fk.START_STEP, sl].copy(),
                 "end_step": ist[fk.END_STEP, sl].copy(),
                 "started": ist[fk.STARTED, sl] == 1,
@@ -256,4 +288,91 @@ def fly_both(
                 "onset": onset if p == 0 else None,
             }
         )
-    return {"passes": out}
+    return {"passes": out, "fs": fs, "ist": ist}
+
+
+def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
+    """The second run's per-flier inputs from the first: each flight's end, crossing, chord
+    end point and the leaf layouts of its two sums (``_stream_kernel``)."""
+    from plume_pilot.experiment import _fused_kernel as fk
+    from plume_pilot.experiment import _stream_kernel as sk
+
+    fs, ist = first["fs"], first["ist"]
+    m_all = fs.shape[1]
+    xy0 = np.concatenate([xy0, xy0])
+    sf = np.zeros((sk.N_SF, m_all))
+    si = np.zeros((sk.N_SI, m_all), dtype=np.int64)
+    started = ist[fk.STARTED] == 1
+    crossed = started & (ist[fk.DONE_F] == 1)
+    s0 = ist[fk.START_STEP]
+    s1 = np.where(crossed, ist[fk.END_STEP], n_steps)
+    si[sk.S1] = np.where(started, s1, -1)
+    si[sk.CROSSED] = crossed
+    sf[sk.BX] = np.where(crossed, 0.0, fs[fk.X])
+    sf[sk.BY] = np.where(crossed, fs[fk.YX], fs[fk.Y])
+    t_end = np.where(crossed, fs[fk.TX], s1 * dt)
+    sf[sk.T_END] = t_end
+    tab: list[int] = []
+    where: dict[int, int] = {}
+    s_off = d_off = 0
+    n_seg = np.zeros(m_all, dtype=np.int64)
+    n_dist = np.zeros(m_all, dtype=np.int64)
+    for i in np.nonzero(started)[0]:
+        t_start = np.arange(n_steps + 1)[s0[i] : s0[i] + 1] * dt
+        ts = np.arange(t_start[0], t_end[i] + 1e-9, 1.0)
+        si[sk.M_ARANGE, i] = ts.size
+        si[sk.APPENDED, i] = int(ts[-1] < t_end[i])
+        n_seg[i] = s1[i] - s0[i]
+        n_dist[i] = ts.size + si[sk.APPENDED, i]
+        for n, tab_row in ((n_seg[i], sk.S_TAB), (n_dist[i], sk.D_TAB)):
+            if n not in where:
+                where[n] = len(tab)
+                tab += sk.leaves(int(n))
+            si[tab_row, i] = where[n]
+        si[sk.S_OUT, i] = s_off
+        si[sk.D_OUT, i] = d_off
+        s_off += len(sk.leaves(int(n_seg[i])))
+        d_off += len(sk.leaves(int(n_dist[i])))
+    return {
+        "sf": sf,
+        "si": si,
+        "tab": np.array(tab + [0], dtype=np.int64),
+        "s_out": np.zeros(s_off + 1),
+        "d_out": np.zeros(d_off + 1),
+        "started": started,
+        "crossed": crossed,
+        "n_seg": n_seg,
+        "n_dist": n_dist,
+        "t_start": s0 * dt,
+        "t_end": t_end,
+        "xy0": xy0,
+    }
+
+
+def _stream_results(second: dict, stream: dict) -> dict:
+    """Each pass's metrics from the second run's accumulators."""
+    from plume_pilot.experiment import _stream_kernel as sk
+
+    sf, si = stream["sf"], stream["si"]
+    m_all = sf.shape[1]
+    length = np.zeros(m_all)
+    dist = np.zeros(m_all)
+    sk.combine_all(stream["n_seg"], si[sk.S_OUT].copy(), stream["s_out"], length)
+    sk.combine_all(stream["n_dist"], si[sk.D_OUT].copy(), stream["d_out"], dist)
+    started, crossed = stream["started"], stream["crossed"]
+    chord = sf[sk.CHORD]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lateral = np.where(chord == 0, 0.0, dist / np.where(chord == 0, 1.0, chord))
+    k_half = m_all // 2
+    for p, pas in enumerate(second["passes"]):
+        sl = slice(p * k_half, (p + 1) * k_half)
+        st = started[sl]
+        pas["metrics"] = {
+            "started": st,
+            "crossed": crossed[sl],
+            "crossing_y_m": np.where(crossed[sl], sf[sk.BY, sl], np.nan),
+            "trajectory_length_m": np.where(st, length[sl], 0.0),
+            "flight_time_s": np.where(st, stream["t_end"][sl] - stream["t_start"][sl], 0.0),
+            "lateral_deviation": np.where(st, lateral[sl], np.nan),
+        }
+    return second
