@@ -220,9 +220,10 @@ def pairwise_sum(a, s, n):
 
 
 @_jit
-def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor):
+def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, stop_above):
     """``sim.retire._total_below``'s bound (its largest cell over fields), with the scalar
-    ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps each)."""
+    ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps each). The
+    first cell found above ``stop_above`` is returned at once (that already decides)."""
     n_f, n_p = xs.shape
     n_cells = edges.size - 1
     sqp = math.sqrt(p)
@@ -231,7 +232,9 @@ def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor):
     for f in range(n_f):
         lo = np.searchsorted(xs[f], xj[f] - w - max_reach, side="left")
         hi = np.searchsorted(xs[f], xj[f] + w + max_reach, side="right")
-        for c in range(n_cells):
+        for cc in range(n_cells):
+            # From the puff's own cell outwards: the largest cells come first.
+            c = (n_cells // 2 + (cc + 1) // 2 * (1 if cc % 2 else -1)) % n_cells
             c_lo = xj[f] + w * edges[c]
             c_hi = xj[f] + w * edges[c + 1]
             b = 0.0
@@ -248,4 +251,6 @@ def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor):
             b += floor
             if b > best:
                 best = b
+            if best > stop_above:
+                return best
     return best

@@ -263,9 +263,11 @@ def retire_bound(
     sh: np.ndarray,
     p: float,
     floor: float,
+    stop_above: float = np.inf,
 ) -> float:
     """The retirement bound of ``sim.retire`` (largest over fields and cells), compiled: equal
-    to numpy's to ~1e-13 relative, so it decides except within a band of the margin."""
+    to numpy's to ~1e-13 relative, so it decides except within a band of the margin; once a
+    cell is above ``stop_above`` that cell's bound is returned."""
     return float(
         _compiled()[5](
             np.ascontiguousarray(xs, dtype=np.float64),
@@ -278,5 +280,6 @@ def retire_bound(
             np.ascontiguousarray(sh, dtype=np.float64),
             float(p),
             float(floor),
+            float(stop_above),
         )
     )

@@ -68,10 +68,11 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
             below = None
             xj = field.xy[:, n, 0]
             if compiled:
-                b = kernels.retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor)
+                hi_band = lim * (1 + _DECIDE_BAND)
+                b = kernels.retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, hi_band)
                 if b < lim * (1 - _DECIDE_BAND):
                     below = True
-                elif b > lim * (1 + _DECIDE_BAND):
+                elif b > hi_band:
                     below = False
             if below is None:
                 below = _total_below(xj, w, max_reach, edges, amp, sh, order, xs, p, floor, lim)
