@@ -41,6 +41,7 @@ def bench_dask(
         from distributed import LocalCluster
     except ImportError:
         return {"skipped": "distributed is not installed (pip install 'plume-pilot[dask]')"}
+    from plume_pilot.experiment import fused
     from sim import kernels
 
     spec = scaling_spec(n_flights, time_limit_s)
@@ -59,6 +60,7 @@ def bench_dask(
             ):
                 backend.client.wait_for_workers(w)
                 backend.client.run(kernels.warm_up)
+                backend.client.run(fused.warm_up)
                 out = Path(tmp) / f"w{w}"
                 cpu0 = backend.client.run(time.process_time)
                 tic = time.perf_counter()
