@@ -168,12 +168,20 @@ def run_experiment(
             n_of = {b.index: 2 * len(b.fields) * spec.fliers_per_field for b in batches}
             # The start region's width is measured by the batches themselves, once per world
             # and worker (experiment.start), so distinct worlds are measured in parallel.
-            plume_summaries: dict[int, dict] = {}
+            # Worlds measured by earlier runs of this process are not measured again.
+            plume_summaries = {
+                g.index: _MEASURED[k] for g in groups if (k := _plume_key(spec, g, seed)) in _MEASURED
+            }
 
             def keep(res: dict) -> None:
                 if res.get("virtual_plume") is not None:
-                    plume_summaries[batches[res["batch"]].group] = res["virtual_plume"]
+                    g = groups[batches[res["batch"]].group]
+                    plume_summaries[g.index] = _MEASURED[_plume_key(spec, g, seed)] = res["virtual_plume"]
                 store.add(res)
+
+            def widths(g: int) -> tuple[np.ndarray, np.ndarray] | None:
+                vp = plume_summaries.get(g)
+                return None if vp is None else (np.array(vp["x_m"]), np.array(vp["half_width_m"]))
 
             prog = progress or Progress(sum(n_of.values()))
             prog.start(sum(n_of[i] for i in done))
@@ -182,7 +190,7 @@ def run_experiment(
             workers = max(1, min(workers, len(todo) or 1))
             if stop_after_batches is not None:
                 todo = todo[:stop_after_batches]
-            tasks = [(spec, groups[b.group], b, seed, None) for b in todo]
+            tasks = [(spec, groups[b.group], b, seed, widths(b.group)) for b in todo]
             if backend is not None:
                 backend.run(_run_batch_task, tasks, keep, prog.update, interrupts)
             elif workers == 1:
@@ -193,6 +201,7 @@ def run_experiment(
                         b,
                         seed,
                         on_progress=prog.update,
+                        start_half_width=widths(b.group),
                     )
                     with interrupts.deferred():
                         keep(res)
@@ -226,6 +235,14 @@ def run_experiment(
                 virtual_plumes=_virtual_plumes(spec, groups, seed, plume_summaries),
             )
     return store.out
+
+
+# Virtual-plume summaries measured by this process's runs, by what they depend on.
+_MEASURED: dict[tuple, dict] = {}
+
+
+def _plume_key(spec: ExperimentSpec, g: Group, seed: int) -> tuple:
+    return (g.world, float(g.detector.threshold), seed, spec.start.x_min_m, spec.start.x_max_m)
 
 
 def _virtual_plumes(
