@@ -42,6 +42,7 @@ def bench_dask(
     except ImportError:
         return {"skipped": "distributed is not installed (pip install 'plume-pilot[dask]')"}
     from plume_pilot.experiment import fused
+    from plume_pilot.experiment.runner import forget_measurements
     from sim import kernels
 
     spec = scaling_spec(n_flights, time_limit_s)
@@ -62,6 +63,7 @@ def bench_dask(
                 backend.client.run(kernels.warm_up)
                 backend.client.run(fused.warm_up)
                 out = Path(tmp) / f"w{w}"
+                forget_measurements()  # both runs measure their worlds
                 cpu0 = backend.client.run(time.process_time)
                 tic = time.perf_counter()
                 run_experiment(

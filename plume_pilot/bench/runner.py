@@ -185,9 +185,13 @@ def bench_sweep(
 ) -> dict[str, Any]:
     """Wall time of every experiment file in ``paper_dir``, all outputs included; ``kernel``:
     the concentration backend (``sim.kernels``) of this run and its forked workers."""
+    from plume_pilot.experiment.runner import forget_measurements
+
     was = kernels.backend()
     if kernel is not None:
         kernels.set_backend(kernel)
+    # Each sweep measures its worlds' virtual plumes itself (none carried over from the last).
+    forget_measurements()
     try:
         return _bench_sweep(paper_dir, workers, out_dir)
     finally:

@@ -241,6 +241,14 @@ def run_experiment(
 _MEASURED: dict[tuple, dict] = {}
 
 
+def forget_measurements() -> None:
+    """Forget the virtual plumes this process has measured (a benchmark times them anew)."""
+    from plume_pilot.experiment import start
+
+    _MEASURED.clear()
+    start.measure_start_plume.cache_clear()
+
+
 def _plume_key(spec: ExperimentSpec, g: Group, seed: int) -> tuple:
     return (g.world, float(g.detector.threshold), seed, spec.start.x_min_m, spec.start.x_max_m)
 
