@@ -132,7 +132,8 @@ def run(
     draws,
     traj,
     onset,
-    n_track,
+    traj_slot,
+    onset_slot,
     exact_idx,
     order,
     mode,
@@ -144,8 +145,9 @@ def run(
 ):
     """Advance the batch; returns a status (module constants). ``lc[C_ENTRY]`` says where
     step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2).
-    ``mode`` 0 keeps every trajectory in ``traj``; 1 and 2 keep only the first
-    ``traj.shape[1]`` fliers' (the two runs of ``fused``), and 2 feeds ``_stream_kernel``."""
+    Flier ``i``'s positions go to column ``traj_slot[i]`` of ``traj`` and its detection
+    onsets to ``onset_slot[i]`` of ``onset`` (-1: not kept). ``mode`` 2 feeds
+    ``_stream_kernel`` (the second run of a batch flown twice, ``fused``)."""
     m_all = fs.shape[1]
     k_half = m_all // 2
     n_f = pxy.shape[0]
@@ -195,7 +197,8 @@ def run(
                 thr,
                 traj,
                 onset,
-                n_track,
+                traj_slot,
+                onset_slot,
                 mode,
                 sf,
                 si,
@@ -358,7 +361,26 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
 
 @_jit
 def _decide_and_move(
-    fs, ist, seeds, nav, growth, lst, lc, k, dt, thr, traj, onset, n_track, mode, sf, si, tab, s_out, d_out
+    fs,
+    ist,
+    seeds,
+    nav,
+    growth,
+    lst,
+    lc,
+    k,
+    dt,
+    thr,
+    traj,
+    onset,
+    traj_slot,
+    onset_slot,
+    mode,
+    sf,
+    si,
+    tab,
+    s_out,
+    d_out,
 ):
     """Step k of ``batch._fly``: detection, start, the navigator (``Navigator.step``), the
     move and the crossing, for every flier not done."""
@@ -383,8 +405,8 @@ def _decide_and_move(
         if det and ist[STARTED, i] == 0:
             ist[START_STEP, i] = k
             ist[STARTED, i] = 1
-        if p == 0 and i < n_track:
-            onset[k, i] = det and ist[PREV_DET, i] == 0
+        if onset_slot[i] >= 0:
+            onset[k, onset_slot[i]] = det and ist[PREV_DET, i] == 0
         ist[PREV_DET, i] = 1 if det else 0
         # -- Navigator.step
         res = nav[p, P_RES]
@@ -481,8 +503,8 @@ def _decide_and_move(
             stream_step(
                 sf, si, tab, s_out, d_out, i, k, dt, ist[START_STEP, i], x0, y0, nx, ny, fs[TX, i], fs[YX, i]
             )
-        if i < traj.shape[1]:
-            traj[k + 1, i, 0] = nx
-            traj[k + 1, i, 1] = ny
+        if traj_slot[i] >= 0:
+            traj[k + 1, traj_slot[i], 0] = nx
+            traj[k + 1, traj_slot[i], 1] = ny
     lst[L_T_PREV] = t
     lc[C_HAS_PREV] = 1

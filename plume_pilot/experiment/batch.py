@@ -235,6 +235,7 @@ def _fly_fused(
         n if keep else 0,
         on_progress,
         remake=remake if big else None,
+        n_paths=spec.sample_paths,
     )
     out = []
     for p, pas in enumerate(res["passes"]):
@@ -255,6 +256,7 @@ def _fly_fused(
                 group.world.dt_s,
                 keep and p == 0,
                 pas.get("metrics"),
+                pas.get("track"),
             )
         )
     return out[0][0], out[0][1], out[1][0]
@@ -406,10 +408,11 @@ def _rows_and_paths(
     dt: float,
     keep_paths: bool,
     metrics_arrays: dict[str, np.ndarray] | None = None,
+    track: np.ndarray | None = None,
 ) -> tuple[list[dict], list[dict]]:
     """The rows of one pass (and its sample paths) from its trajectories (steps+1, K, 2), or
     from its metrics (``metrics_arrays``, FlightMetrics fields as arrays; ``traj`` then holds
-    only the fliers whose paths are kept)."""
+    only the fliers ``track``, in that order, whose paths are kept; ``onset_log`` too)."""
     n = spec.fliers_per_field
     k_all = start_step.shape[0]
     t_axis = np.arange(last + 1) * dt
@@ -462,18 +465,20 @@ def _rows_and_paths(
     paths = []
     if keep_paths and batch.fields[0] == 0 and spec.sample_paths:
         stride = max(1, int(round(_PATH_SAMPLE_S / dt)))
+        col = {int(f): c for c, f in enumerate(track)} if track is not None else None
         for i in np.nonzero(started[:n])[0][: spec.sample_paths]:
             s0, s1 = int(start_step[i]), int(end_step[i])
+            c = int(i) if col is None else col[int(i)]
             ks = np.unique(np.append(np.arange(s0, s1 + 1, stride), s1))
-            on = np.nonzero(onset_log[s0 : s1 + 1, i])[0] + s0
+            on = np.nonzero(onset_log[s0 : s1 + 1, c])[0] + s0
             paths.append(
                 {
                     "flier": int(i),
                     "t_s": t_axis[ks].tolist(),
-                    "x_m": traj[ks, i, 0].tolist(),
-                    "y_m": traj[ks, i, 1].tolist(),
-                    "detect_x_m": traj[on, i, 0].tolist(),
-                    "detect_y_m": traj[on, i, 1].tolist(),
+                    "x_m": traj[ks, c, 0].tolist(),
+                    "y_m": traj[ks, c, 1].tolist(),
+                    "detect_x_m": traj[on, c, 0].tolist(),
+                    "detect_y_m": traj[on, c, 1].tolist(),
                     "success": rows[i][success_column(max(spec.radii_m))],
                 }
             )

@@ -74,6 +74,7 @@ def fly_both(
     n_track: int,
     on_progress: Callable[[int], None] | None = None,
     remake: Callable[[], object] | None = None,
+    n_paths: int | None = None,
 ) -> dict:
     """Fly the batch ``fw`` (a ``runner.FieldWorld`` just reset) with ``navigators[0]`` and,
     as twins of the same fliers, ``navigators[1]``, for up to ``n_steps`` steps.
@@ -84,18 +85,32 @@ def fly_both(
 
     With ``remake`` (a function giving the same batch afresh) no trajectory is kept: the
     batch is flown a second time from ``remake()`` with the metrics accumulated step by step
-    (``_stream_kernel``), and each pass has ``metrics`` (FlightMetrics fields as arrays) and
-    ``traj`` of its first ``n_track`` fliers only (for the sample paths).
+    (``_stream_kernel``), and each pass has ``metrics`` (FlightMetrics fields as arrays);
+    pass 0's ``traj`` and ``onset`` then hold only the first ``n_paths`` started fliers of
+    its first ``n_track`` (for the sample paths), listed in ``track``.
     """
+    if n_paths is None:
+        n_paths = n_track
     if remake is None:
-        return _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, 0, None)
-    first = _fly(fw, navigators, min_hits, n_steps, n_track, None, 1, None)
+        return _fly(fw, navigators, min_hits, n_steps, np.arange(n_track), on_progress, 0, None)
+    none = np.zeros(0, dtype=np.int64)
+    first = _fly(fw, navigators, min_hits, n_steps, none, None, 1, None)
     stream = _stream_setup(first, fw.env.xy0, fw.env.dt_s, n_steps)
-    second = _fly(remake(), navigators, min_hits, n_steps, n_track, on_progress, 2, stream)
+    # The second run keeps the paths of the first ``n_paths`` started fliers of the first ``n_track``.
+    started = np.nonzero(first["ist"][fk_rows().STARTED, :n_track] == 1)[0][:n_paths]
+    second = _fly(remake(), navigators, min_hits, n_steps, started, on_progress, 2, stream)
     return _stream_results(second, stream)
 
 
-def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):  # noqa: ANN001, ANN202
+def fk_rows():  # noqa: ANN201
+    from plume_pilot.experiment import _fused_kernel as fk
+
+    return fk
+
+
+def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  # noqa: ANN001, ANN202
+    """One run of the compiled loop; ``track``: the pass-0 fliers whose onsets (and, but for
+    ``mode`` 0 where every trajectory is kept, positions) are kept, in that column order."""
     from plume_pilot.experiment import _fused_kernel as fk
 
     env = fw.env
@@ -176,10 +191,14 @@ def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):
     else:
         draws = np.zeros((n_f, 2 * n_per + 2))
 
-    n_keep = m_all if mode == 0 else n_track
-    traj = np.empty((n_steps + 1, n_keep, 2))
-    traj[0, :, 0] = fs[fk.X, :n_keep]
-    traj[0, :, 1] = fs[fk.Y, :n_keep]
+    track = np.asarray(track, dtype=np.int64)
+    onset_slot = np.full(m_all, -1, dtype=np.int64)
+    onset_slot[track] = np.arange(track.size)
+    traj_slot = np.arange(m_all) if mode == 0 else onset_slot
+    kept = np.arange(m_all) if mode == 0 else track
+    traj = np.empty((n_steps + 1, kept.size, 2))
+    traj[0, :, 0] = fs[fk.X, kept]
+    traj[0, :, 1] = fs[fk.Y, kept]
     if stream is None:
         from plume_pilot.experiment import _stream_kernel as sk
 
@@ -190,7 +209,7 @@ def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):
             "s_out": np.zeros(1),
             "d_out": np.zeros(1),
         }
-    onset = np.zeros((n_steps + 1, max(n_track, 1)), dtype=np.bool_)
+    onset = np.zeros((n_steps + 1, max(track.size, 1)), dtype=np.bool_)
     exact_idx = np.zeros(m_all, dtype=np.int64)
 
     def sync_puffs() -> None:
@@ -221,7 +240,8 @@ def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):
             draws,
             traj,
             onset,
-            n_track,
+            traj_slot,
+            onset_slot,
             exact_idx,
             order,
             mode,
@@ -281,6 +301,7 @@ def _fly(fw, navigators, min_hits, n_steps, n_track, on_progress, mode, stream):
         out.append(
             {
                 "traj": traj[:, sl] if mode == 0 else (traj if p == 0 else traj[:, :0]),
+                "track": None if mode == 0 else (track if p == 0 else track[:0]),
                 "start_step": ist[fk.START_STEP, sl].copy(),
                 "end_step": ist[fk.END_STEP, sl].copy(),
                 "started": ist[fk.STARTED, sl] == 1,
