@@ -41,7 +41,7 @@ def bench_dask(
         from distributed import LocalCluster
     except ImportError:
         return {"skipped": "distributed is not installed (pip install 'plume-pilot[dask]')"}
-    from plume_pilot.experiment import fused
+    from plume_pilot.experiment import warm
     from plume_pilot.experiment.runner import forget_measurements
     from sim import kernels
 
@@ -61,7 +61,7 @@ def bench_dask(
             ):
                 backend.client.wait_for_workers(w)
                 backend.client.run(kernels.warm_up)
-                backend.client.run(fused.warm_up)
+                backend.client.run(warm.warm_up)
                 out = Path(tmp) / f"w{w}"
                 forget_measurements()  # both runs measure their worlds
                 cpu0 = backend.client.run(time.process_time)

@@ -20,7 +20,7 @@ import math
 import numba
 import numpy as np
 
-from plume_pilot.experiment._stream_kernel import stream_step
+from plume_pilot.experiment._stream_kernel import stream_step, uniform
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -58,23 +58,6 @@ C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = rang
 C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
 
 _EPS_S = 1e-9
-_U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_U64_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_U64_M2 = np.uint64(0x94D049BB133111EB)
-
-
-@_jit
-def _splitmix64(x):
-    z = x + _U64_GOLDEN
-    z = (z ^ (z >> np.uint64(30))) * _U64_M1
-    z = (z ^ (z >> np.uint64(27))) * _U64_M2
-    return z ^ (z >> np.uint64(31))
-
-
-@_jit
-def _uniform(seed, counter, stream):
-    key = _splitmix64(seed ^ _splitmix64(np.uint64(counter) * np.uint64(4) + np.uint64(stream)))
-    return np.float64(key >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
 @_jit
@@ -444,8 +427,8 @@ def _decide_and_move(
             switch = phase == 3 and was_casting and (t - fs[LEG_START, i] >= fs[LEG_LEN, i] - _EPS_S)
             if start_cast:
                 cyc = ist[CASTS, i]
-                u_a = _uniform(seeds[i], cyc, 0)
-                u_s = _uniform(seeds[i], cyc, 1)
+                u_a = uniform(seeds[i], cyc, 0)
+                u_s = uniform(seeds[i], cyc, 1)
                 lo, hi = nav[p, P_LO], nav[p, P_HI]
                 fs[ALPHA, i] = lo + (hi - lo) * u_a
                 fs[SIDE, i] = -1.0 if u_s < 0.5 else 1.0

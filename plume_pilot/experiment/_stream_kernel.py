@@ -172,3 +172,24 @@ def combine_all(n_terms, offs, vals, out):
     (0.0 for none)."""
     for i in range(n_terms.size):
         out[i] = combine(n_terms[i], vals, offs[i]) if n_terms[i] > 0 else 0.0
+
+
+# -- the navigator's counter-based random numbers (navigation._splitmix64) ---------------------
+_U64_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_U64_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_U64_M2 = np.uint64(0x94D049BB133111EB)
+
+
+@_jit
+def _splitmix64(x):
+    z = x + _U64_GOLDEN
+    z = (z ^ (z >> np.uint64(30))) * _U64_M1
+    z = (z ^ (z >> np.uint64(27))) * _U64_M2
+    return z ^ (z >> np.uint64(31))
+
+
+@_jit
+def uniform(seed, counter, stream):
+    """``navigation._uniform`` for one flier: uniform [0, 1) from (seed, counter, stream)."""
+    key = _splitmix64(seed ^ _splitmix64(np.uint64(counter) * np.uint64(4) + np.uint64(stream)))
+    return np.float64(key >> np.uint64(11)) * (1.0 / 9007199254740992.0)

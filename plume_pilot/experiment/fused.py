@@ -397,25 +397,3 @@ def _stream_results(second: dict, stream: dict) -> dict:
             "lateral_deviation": np.where(st, lateral[sl], np.nan),
         }
     return second
-
-
-def warm_up() -> None:
-    """Load the compiled loop (and the metrics' and streaming kernels) now, by flying one
-    flier for a few steps both ways: a process that forks workers calls this first, so each
-    worker does not load them again (~1 s each)."""
-    if kernels.backend() != "compiled":
-        return
-    from plume_pilot.experiment import batch, spec
-
-    s = spec.ExperimentSpec(
-        name="warm_up", n_fields=1, fliers_per_field=1, time_limit_s=0.2, start=spec.StartRegion(6, 6, 0.0)
-    )
-    g = spec.resolve_groups(s)[0]
-    b = spec.make_batches(s, [g])[0]
-    was = batch.TRAJECTORY_BUDGET_BYTES
-    try:
-        for budget in (was, 0):
-            batch.TRAJECTORY_BUDGET_BYTES = budget
-            batch.run_batch(s, g, b, 0)
-    finally:
-        batch.TRAJECTORY_BUDGET_BYTES = was
