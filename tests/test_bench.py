@@ -16,6 +16,8 @@ sweep:
 n_fields: 2
 fliers_per_field: 3
 time_limit_s: 5.0
+# Fixed starts: no virtual plume to measure (the numpy reference's dense measurement is slow).
+start: {y_half_width_m: 0.3}
 """
 
 

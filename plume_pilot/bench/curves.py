@@ -52,7 +52,10 @@ def _point(backend: str, n_fliers: int, release_period_s: float, budget_s: float
     base_mb = _peak_rss_mb()
     n_fields = min(_FIELDS, n_fliers)
     per_field = n_fliers // n_fields
-    spec = ExperimentSpec(name="curve", n_fields=n_fields, fliers_per_field=per_field, start=StartRegion())
+    # Fixed starts: the fliers are placed in the plume below (no virtual plume to measure).
+    spec = ExperimentSpec(
+        name="curve", n_fields=n_fields, fliers_per_field=per_field, start=StartRegion(y_half_width_m=0.3)
+    )
     g = resolve_groups(spec)[0]
     world = dataclasses.replace(
         g.world, plume=dataclasses.replace(g.world.plume, release_period_s=release_period_s)

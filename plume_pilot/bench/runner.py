@@ -46,7 +46,11 @@ def _warm_field(
 ) -> tuple[FieldWorld, np.ndarray, float, float]:
     """A seeded TI 0.15 field (shared defaults) with fliers placed and puffs already
     filling the start region; returns (world, positions (F*N, 2), t, dt)."""
-    spec = ExperimentSpec(name="bench", n_fields=n_fields, fliers_per_field=n_fliers, start=StartRegion())
+    # A fixed start region: the fliers are placed in the plume below, so measuring the
+    # virtual plume (for the starts) would be wasted work.
+    spec = ExperimentSpec(
+        name="bench", n_fields=n_fields, fliers_per_field=n_fliers, start=StartRegion(y_half_width_m=0.3)
+    )
     g = resolve_groups(spec)[0]
     fw = build_fields(g.world, g.navigator, seed, 0, tuple(range(n_fields)), n_fliers, spec.start, 300.0)
     dt = g.world.dt_s
