@@ -58,6 +58,11 @@ def backend() -> str:
     return _backend
 
 
+def loaded() -> bool:
+    """Whether this process has loaded the compiled kernels (numba)."""
+    return bool(_jitted)
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels now: a process that forks workers
     calls this first, so each worker does not load them again."""
@@ -176,6 +181,22 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             c.dense_exponents,
             c.scaled_row_sums,
             c.retire_bound,
+        )
+        # Load the retirement bound now too: a PuffField first needs it only once its oldest
+        # puffs fade (a minute in), and loading it then would stall the process that long.
+        one = np.ones((1, 1))
+        c.retire_bound(
+            one,
+            np.zeros((1, 1), dtype=np.int64),
+            np.ones(1),
+            1.0,
+            1.0,
+            np.ones(2),
+            np.ones(1),
+            np.ones(1),
+            3.0,
+            0.0,
+            0.0,
         )
     return _jitted
 

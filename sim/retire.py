@@ -1,9 +1,9 @@
 """Retirement of the oldest puffs of a ``sim.plume.PuffField`` (the rule is in that module's
 docstring): the bound on the total concentration over a retiring puff's reach.
 
-The bound is numpy arithmetic, and its comparison with the margin decides. With the
-compiled kernels (``sim.kernels``) the bound is first computed by a compiled loop with the
-scalar ``exp``/``pow`` (equal to numpy's to ~1e-13 relative: a sum of positive terms, each
+The bound is numpy arithmetic, and its comparison with the margin decides. Once the process
+has loaded the compiled kernels (``sim.kernels``), the bound is first computed by a compiled
+loop with the scalar ``exp``/``pow`` (equal to numpy's to ~1e-13 relative: a sum of positive terms, each
 within a few ulps); only when that lies within ``_DECIDE_BAND`` of the margin is the numpy
 bound computed to decide. The decisions, so the puffs retired, are numpy's either way.
 """
@@ -57,7 +57,9 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
     p = field._growth_power()
     lim = margin * thr
     floor = n_p * negligible * thr
-    compiled = kernels.backend() == "compiled"
+    # Only where the compiled kernels are already loaded: a process that never sums with them
+    # (the SITL's world) must not import numba mid-flight for this (a ~1 s stall).
+    compiled = kernels.backend() == "compiled" and kernels.loaded()
     n = 0
     while n < limit:
         # Necessary: the puff's own peak (part of the total) is below the margin.

@@ -157,6 +157,8 @@ def measure_virtual_plume(
     pts = np.broadcast_to(np.stack([gx.ravel(), gy.ravel()], axis=1), (field.n_fields, gx.size, 2))
     pts = np.ascontiguousarray(pts)
 
+    if _fast_path(field):
+        kernels.warm_up()  # before the spin-up, whose retirements then use them too
     n_spin = int(round(spin_up_s / dt_s))
     for _ in range(n_spin):
         field.step(dt_s)
