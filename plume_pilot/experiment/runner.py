@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from plume_pilot import report
+from plume_pilot.experiment import warm
 from plume_pilot.experiment.batch import (
     FieldWorld,
     advance,
@@ -206,6 +207,8 @@ def run_experiment(
                     with interrupts.deferred():
                         keep(res)
             else:
+                # Forked workers inherit the compiled batch loop instead of each loading it.
+                warm.warm_up()
                 run_in_workers(_run_batch_task, tasks, workers, keep, prog.update, interrupts)
         except ExperimentInterrupted as e:
             raise ExperimentInterrupted(

@@ -141,10 +141,7 @@ def run_in_workers(
     ctx = multiprocessing.get_context()
     if ctx.get_start_method() == "fork":
         # Forked workers inherit the compiled kernels instead of each loading them.
-        from plume_pilot.experiment import warm
-
         kernels.warm_up()
-        warm.warm_up()
     task_q, result_q = ctx.Queue(), ctx.Queue()
     procs = [
         ctx.Process(target=_worker_main, args=(fn, task_q, result_q), daemon=True) for _ in range(workers)
