@@ -195,23 +195,6 @@ def _fly_fused(
     """Both passes in the compiled loop (``experiment.fused``): the strategy's rows and
     sample paths, and the baseline's rows, as two :func:`_fly` calls give them."""
     n = spec.fliers_per_field
-    fw = build_fields(
-        group.world,
-        group.navigator,
-        seed,
-        group.index,
-        batch.fields,
-        n,
-        spec.start,
-        spec.time_limit_s,
-        detector=group.detector,
-        start_half_width=start_half_width,
-    )
-    keep = batch.fields[0] == 0 and spec.sample_paths > 0
-    n_steps = fw.env.max_steps
-    # A batch whose trajectories would not fit the budget is flown twice instead, with its
-    # metrics accumulated step by step (the same bits; experiment.fused).
-    big = (n_steps + 1) * 2 * fw.xy0.shape[0] * 16 > TRAJECTORY_BUDGET_BYTES
 
     def remake() -> FieldWorld:
         return build_fields(
@@ -226,6 +209,13 @@ def _fly_fused(
             detector=group.detector,
             start_half_width=start_half_width,
         )
+
+    fw = remake()
+    keep = batch.fields[0] == 0 and spec.sample_paths > 0
+    n_steps = fw.env.max_steps
+    # A batch whose trajectories would not fit the budget is flown twice instead, with its
+    # metrics accumulated step by step (the same bits; experiment.fused).
+    big = (n_steps + 1) * 2 * fw.xy0.shape[0] * 16 > TRAJECTORY_BUDGET_BYTES
 
     res = fused.fly_both(
         fw,
