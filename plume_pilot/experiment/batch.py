@@ -183,6 +183,29 @@ def run_batch(
     }
 
 
+def _batch_fields(
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    navigator: NavigatorParams,
+    start_half_width: tuple[np.ndarray, np.ndarray] | None,
+) -> FieldWorld:
+    """The batch's fields, fliers and starts, as both the fused and the reference pass fly them."""
+    return build_fields(
+        group.world,
+        navigator,
+        seed,
+        group.index,
+        batch.fields,
+        spec.fliers_per_field,
+        spec.start,
+        spec.time_limit_s,
+        detector=group.detector,
+        start_half_width=start_half_width,
+    )
+
+
 def _fly_fused(
     spec: ExperimentSpec,
     group: Group,
@@ -197,18 +220,7 @@ def _fly_fused(
     n = spec.fliers_per_field
 
     def remake() -> FieldWorld:
-        return build_fields(
-            group.world,
-            group.navigator,
-            seed,
-            group.index,
-            batch.fields,
-            n,
-            spec.start,
-            spec.time_limit_s,
-            detector=group.detector,
-            start_half_width=start_half_width,
-        )
+        return _batch_fields(spec, group, batch, seed, group.navigator, start_half_width)
 
     fw = remake()
     keep = batch.fields[0] == 0 and spec.sample_paths > 0
@@ -268,18 +280,7 @@ def _fly(
     shared ``metrics.flight_metrics``: 10 fields x 100 fliers x 6000 steps is ~100 MB.
     """
     n = spec.fliers_per_field
-    fw = build_fields(
-        group.world,
-        navigator,
-        seed,
-        group.index,
-        batch.fields,
-        n,
-        spec.start,
-        spec.time_limit_s,
-        detector=group.detector,
-        start_half_width=start_half_width,
-    )
+    fw = _batch_fields(spec, group, batch, seed, navigator, start_half_width)
     env, nav, detector = fw.env, fw.navigator, fw.detector
     nf = len(batch.fields)
     k_all = nf * n
