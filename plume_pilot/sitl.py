@@ -58,6 +58,7 @@ def build_runner(
     speed: float = 1.0,
     lockstep: bool = False,
     lead_ms: int = 100,
+    idle_s: float = 1.0,
     duration_s: float | None = None,
     seed: int = 0,
     truth_sink: Callable[[dict], None] | None = None,
@@ -75,4 +76,5 @@ def build_runner(
         duration_s=duration_s,
         signing_key=signing_key,
         lead_ms=lead_ms,
+        idle_s=idle_s,
     )

@@ -57,6 +57,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "and the delay at which client messages are applied",
     )
     p.add_argument(
+        "--lockstep-idle-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="lockstep: wall seconds without a newer echo after which the sim runs on by itself "
+        "(named in the truth as lockstep_idle); tests raise it so a slow machine cannot change a flight",
+    )
+    p.add_argument(
         "--seed", type=int, default=0, help="seed of the wind, the plume and the sensor noise (>= 0)"
     )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S sim seconds")
@@ -113,6 +121,8 @@ def run_sitl(args: argparse.Namespace) -> int:
         return _error(f"--seed must be >= 0, got {args.seed}")
     if not 10 <= args.lockstep_lead_ms <= 10_000:
         return _error(f"--lockstep-lead-ms must be in [10, 10000], got {args.lockstep_lead_ms}")
+    if not (math.isfinite(args.lockstep_idle_s) and 0 < args.lockstep_idle_s <= 3600):
+        return _error(f"--lockstep-idle-s must be in (0, 3600], got {args.lockstep_idle_s}")
     key = None
     if args.signing_key is not None:
         try:
@@ -142,6 +152,7 @@ def run_sitl(args: argparse.Namespace) -> int:
                 speed=speed,
                 lockstep=args.lockstep,
                 lead_ms=args.lockstep_lead_ms,
+                idle_s=args.lockstep_idle_s,
                 duration_s=args.duration,
                 seed=args.seed,
                 truth_sink=sink,

@@ -20,7 +20,7 @@ Clock modes (all timing rules stay in sim time; only *how fast* sim time passes 
     output depends only on what it has received, and that echoes the newest vehicle time
     with its setpoints, therefore sees exactly the same flight every run (tested);
     commands ride on the newest echo, so send them after a setpoint in the same pass;
-  - if no newer echo arrives for ``LOCKSTEP_IDLE_S`` (1 s wall) - a client that stopped
+  - if no newer echo arrives for ``idle_s`` (default ``LOCKSTEP_IDLE_S``, 1 s wall) - a client that stopped
     streaming, or a link-drop fault, or a client that never echoes - the sim advances at 1x
     until echoes resume (``lockstep_idle`` counts the steps), so a silent client cannot
     freeze it. Those stretches are not deterministic.
@@ -91,6 +91,7 @@ class Runner:
         signing_key: bytes | None = None,
         clock: Callable[[], float] = time.monotonic,
         lead_ms: int = LOCKSTEP_LEAD_MS,
+        idle_s: float = LOCKSTEP_IDLE_S,
     ) -> None:
         if not (speed > 0 and math.isfinite(speed)):
             raise ValueError(f"speed must be a finite number > 0, got {speed}")
@@ -100,6 +101,9 @@ class Runner:
         if not 10 <= lead_ms <= 10_000:
             raise ValueError(f"lockstep lead must be in [10, 10000] ms, got {lead_ms}")
         self.lead_us = int(lead_ms) * 1000
+        if not (math.isfinite(idle_s) and 0 < idle_s <= 3600):
+            raise ValueError(f"lockstep idle timeout must be in (0, 3600] s, got {idle_s}")
+        self.idle_s = float(idle_s)
         # Lockstep: the start is an echo of time 0 (the sim waits at lead_ms for the client).
         self.newest_echo_ms: int | None = 0 if lockstep else None
         self.pending: deque = deque()  # lockstep: (apply_at_us, msg)
@@ -198,7 +202,7 @@ class Runner:
                     else:
                         if blocked_since is None:
                             blocked_since, idle_base_us = now, ap.t_us
-                        idle_s = now - blocked_since - LOCKSTEP_IDLE_S
+                        idle_s = now - blocked_since - self.idle_s
                         if idle_s > 0:
                             bound_us = max(bound_us, idle_base_us + int(idle_s * 1e6))
                     if ap.t_us + step_us <= bound_us:
