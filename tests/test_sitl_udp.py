@@ -192,8 +192,23 @@ def test_guided_timeout_fires_at_guid_timeout_in_sim_time_over_udp(client, tmp_p
 def _lockstep_flight(client, tmp_path, tag: str) -> list[dict]:
     truth = tmp_path / f"truth_{tag}.jsonl"
     c = client()
-    c.start("--lockstep", "--seed", "9", "--duration", "14", "--truth", str(truth), tmp_path=tmp_path)
-    c.connect()
+    # A 60 s idle timeout: a slow or loaded machine cannot make the SITL run on without the
+    # client, so lockstep_idle == 0 and the bit-for-bit comparison test the lockstep rule only.
+    c.start(
+        "--lockstep",
+        "--lockstep-idle-s",
+        "60",
+        "--seed",
+        "9",
+        "--duration",
+        "14",
+        "--truth",
+        str(truth),
+        tmp_path=tmp_path,
+    )
+    # Stream from the first message on: a client that echoes only after connect() returns
+    # may have drained everything the SITL sends up to its first lead (0.1 s) without echoing,
+    # and both would wait (until the idle timeout) - a race with the machine's speed.
     c.stream = (0.0, 0.0, 0.0)
     state = {"armed_sent": False, "offb_sent": False}
 
@@ -208,6 +223,7 @@ def _lockstep_flight(client, tmp_path, tag: str) -> list[dict]:
         c.stream = (0.3 * math.sin(t / 1000.0), -0.5, -0.3 if t < 8000 else 0.0)
 
     c.on_setpoint = on_setpoint
+    c.connect()
 
     def script() -> bool:
         return c.proc.poll() is not None
