@@ -63,13 +63,16 @@ def test_interrupt_keeps_finished_flights_leaves_no_process_and_resume_completes
     camp = tmp_path / "c.yaml"
     camp.write_text(
         f"name: stop\nmission: {ROOT / 'missions/demo.yaml'}\nscenario: {ROOT / 'missions/sitl/demo.yaml'}\n"
-        "grid: {autopilot: [px4, ardupilot]}\nflights: 4\nseed: 3\nmax_mission_time_s: 60\n"
+        "grid: {autopilot: [px4, ardupilot]}\nflights: 6\nseed: 3\nmax_mission_time_s: 60\n"
         "ideal: false\nsitl: {mode: speed, speed: 4}\n"
     )
     out = tmp_path / "out"
     args = [str(camp), "--out", str(out), "--workers", "2"]
     parts = out / "parts"
     kept: dict[str, bytes] = {}
+    # Six flights on two workers: each interrupted run stops a flight or two in, so when
+    # one finishes there is always another to fly and a SITL for the signal to meet (with four,
+    # the resumed run's last two could both end before the test saw a SITL, and it exited 0).
 
     for k, sig in enumerate((signal.SIGINT, signal.SIGTERM)):
         p = _start(args + (["--resume"] if k else []))
@@ -97,7 +100,7 @@ def test_interrupt_keeps_finished_flights_leaves_no_process_and_resume_completes
         # name the campaign's directory or a flight's scenario in it).
         _wait_for(lambda: not _procs_mentioning(str(tmp_path)), "the campaign's processes to end", 10.0)
         done = sorted(parts.glob("f*.json"))
-        assert len(kept) < len(done) < 4
+        assert len(kept) < len(done) < 6
         for q in done:
             if q.name in kept:
                 assert q.read_bytes() == kept[q.name]  # a kept flight is not flown again
@@ -112,6 +115,6 @@ def test_interrupt_keeps_finished_flights_leaves_no_process_and_resume_completes
     for name, data in kept.items():
         assert (parts / name).read_bytes() == data
     rows = list(csv.DictReader((out / "flights.csv").open()))
-    assert [r["flight"] for r in rows] == ["0", "1", "2", "3"]
-    assert json.loads((out / "summary.json").read_text())["flights"] == 4
+    assert [r["flight"] for r in rows] == ["0", "1", "2", "3", "4", "5"]
+    assert json.loads((out / "summary.json").read_text())["flights"] == 6
     assert not _procs_mentioning(str(tmp_path))
