@@ -168,26 +168,31 @@ def beats_straight_upwind(summaries: dict[str, dict]) -> Verdict | None:
     )
 
 
-def meandering_drop(summaries: dict[str, dict]) -> float | None:
-    """Success without meandering minus at the largest amplitude (largest radius), if swept."""
-    me = _sweep(summaries, MEANDER_KEY)
-    if me is None:
-        return None
-    _, es = swept_at_largest_radius(me, MEANDER_KEY)
-    if len(es) < 2:
-        return None
-    return es[0]["success_rate"] - es[-1]["success_rate"]
-
-
-def meandering_lowers_success(summaries: dict[str, dict]) -> Verdict | None:
+def _meander_levels(summaries: dict[str, dict]) -> tuple[float, list[dict]] | None:
+    """(largest radius, entries in amplitude order) of the meandering sweep, if >= 2 levels."""
     me = _sweep(summaries, MEANDER_KEY)
     if me is None:
         return None
     rmax, es = swept_at_largest_radius(me, MEANDER_KEY)
-    if len(es) < 2:
+    return (rmax, es) if len(es) >= 2 else None
+
+
+def meandering_drop(summaries: dict[str, dict]) -> float | None:
+    """Success without meandering minus at the largest amplitude (largest radius), if swept."""
+    levels = _meander_levels(summaries)
+    if levels is None:
         return None
+    es = levels[1]
+    return es[0]["success_rate"] - es[-1]["success_rate"]
+
+
+def meandering_lowers_success(summaries: dict[str, dict]) -> Verdict | None:
+    levels = _meander_levels(summaries)
+    if levels is None:
+        return None
+    rmax, es = levels
     lo, hi = es[0], es[-1]
-    drop = lo["success_rate"] - hi["success_rate"]
+    drop = meandering_drop(summaries)
     s = math.hypot(se(lo), se(hi))
     # An intermediate amplitude clearly above no meandering makes the effect non-monotonic.
     bumps = [e for e in es[1:-1] if e["success_rate"] - lo["success_rate"] > 2 * math.hypot(se(lo), se(e))]
