@@ -254,3 +254,13 @@ def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, stop_abo
             if best > stop_above:
                 return best
     return best
+
+
+@numba.njit(cache=True)
+def normal_fill(rng, scale, out):
+    """``out[:] = rng.normal(0.0, scale, out.size)``, bit for bit and leaving ``rng`` in the
+    same state: numpy draws ``loc + scale * z`` with ``z`` its ziggurat standard normal, and
+    numba's ``Generator.standard_normal`` is that ziggurat on the same bit generator (tested
+    in ``tests/test_kernels.py``), without numpy's per-call overhead."""
+    for i in range(out.size):
+        out[i] = 0.0 + scale * rng.standard_normal()

@@ -181,6 +181,7 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             c.dense_exponents,
             c.scaled_row_sums,
             c.retire_bound,
+            c.normal_fill,
         )
         # Load the retirement bound now too: a PuffField first needs it only once its oldest
         # puffs fade (a minute in), and loading it then would stall the process that long.
@@ -198,7 +199,19 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             0.0,
             0.0,
         )
+        c.normal_fill(np.random.default_rng(0), 1.0, np.empty(1))
     return _jitted
+
+
+def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None:
+    """``out[:] = rng.normal(0.0, scale, out.size)`` (``out`` contiguous float64, 1-D), the
+    same numbers and the same generator state after, compiled where this process has loaded
+    the kernels (numba's ziggurat is numpy's: ~3x faster without numpy's per-call overhead),
+    else numpy's own call."""
+    if _backend == "compiled" and _jitted:
+        _jitted[6](rng, float(scale), out)
+    else:
+        out[:] = rng.normal(0.0, scale, out.size)
 
 
 def grid_concentration_add(

@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim import kernels
 from sim.errors import ParameterError
 
 # Tolerance on time comparisons (t accumulated as k * dt).
@@ -166,8 +167,10 @@ class WindField:
         out = np.zeros((self.n_fields, k, 2))
         rms = self.params.fluctuation_rms_m_s
         if rms > 0 and k:
+            flat = out.reshape(self.n_fields, 2 * k)
             for f, rng in enumerate(self.rngs):
-                out[f] = rng.normal(0.0, rms, (k, 2))
+                # rng.normal(0.0, rms, (k, 2)), the same numbers (compiled once loaded).
+                kernels.normal_fill(rng, rms, flat[f])
         return out
 
     def velocity(self, t_s: float, xy: np.ndarray) -> np.ndarray:

@@ -37,6 +37,7 @@ from sim.wind import FluctuationModel
 
 # Wind draws asked of each field's generator at a time (per field), and puff room to start.
 _DRAW_BLOCK = 1 << 16
+_FIRST_DRAWS = 1 << 13
 _PUFF_ROOM = 256
 _PROGRESS_EVERY = 200
 
@@ -187,7 +188,11 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
 
     n_per = k_half // n_f
     if rms > 0:
-        draws = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
+        # Each field's next draws, refilled in place (no new arrays to fault in); small at
+        # first, so a short run does not draw a whole block it never uses.
+        draws = np.empty((n_f, _FIRST_DRAWS))
+        for f, rng in enumerate(wind.rngs):
+            kernels.normal_fill(rng, rms, draws[f])
     else:
         draws = np.zeros((n_f, 2 * n_per + 2))
 
@@ -262,9 +267,21 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
                 xy = np.array([fs[fk.X, i], fs[fk.Y, i]])
                 fs[fk.CONC, i] = reference_concentration(puffs, int(field_of[i]), xy, 0.0)
         elif status == fk.DRAWS:
+            # The unused draws to the front, then the generators' next ones behind them: the
+            # same numbers in the same order (a Generator's normals do not depend on how
+            # many are asked at a time). The buffer doubles up to its block, or when one
+            # step needs more than it holds (it asked again with nothing used).
             pos = int(lc[fk.C_POS])
-            fresh = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
-            draws = np.concatenate([draws[:, pos:], fresh], axis=1)
+            d_cap = draws.shape[1]
+            left = d_cap - pos
+            if d_cap < _DRAW_BLOCK or pos == 0:
+                grown = np.empty((n_f, 2 * d_cap))
+                grown[:, :left] = draws[:, pos:]
+                draws = grown
+            else:
+                draws[:, :left] = draws[:, pos:].copy()
+            for f, rng in enumerate(wind.rngs):
+                kernels.normal_fill(rng, rms, draws[f, left:])
             lc[fk.C_POS] = 0
         elif status == fk.ROOM:
             ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
