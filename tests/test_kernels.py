@@ -159,3 +159,33 @@ def test_whole_flights_identical_from_both_backends(sweep: dict, backend: None) 
     # Rows hold positions (crossing y, lengths, times) and detection counts: equal, not close.
     # repr: NaN (a flight that never crossed) is not == itself, but its repr is.
     assert repr(res["numpy"]) == repr(res["compiled"])
+
+
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.Philox, np.random.MT19937])
+def test_compiled_normals_are_numpys_draw_for_draw(bit_generator: type, backend: None) -> None:
+    """``kernels.normal_fill`` (numba's ziggurat) gives ``Generator.normal``'s numbers and
+    leaves the generator where numpy leaves it, in chunks of any size, interleaved with
+    numpy's own draws; millions of draws reach the ziggurat's rare tail and wedge paths."""
+    kernels.set_backend("compiled")
+    kernels.warm_up()
+    for seed in range(3):
+        ref = np.random.Generator(bit_generator(seed))
+        fast = np.random.Generator(bit_generator(seed))
+        for n in (1, 7, 4096, 1_000_003, 3):
+            want = ref.normal(0.0, 0.17, n)
+            got = np.empty(n)
+            kernels.normal_fill(fast, 0.17, got)
+            assert np.array_equal(want.view(np.int64), got.view(np.int64))
+            # numpy's next draws follow on from the same state.
+            assert ref.standard_normal() == fast.standard_normal()
+        assert np.array_equal(ref.bit_generator.random_raw(8), fast.bit_generator.random_raw(8))
+    tail = np.empty(2_000_000)
+    kernels.normal_fill(np.random.default_rng(5), 1.0, tail)
+    assert np.abs(tail).max() > 3.6541528853610088  # the ziggurat's tail was drawn from
+
+
+def test_numpy_backend_normals_are_numpys(backend: None) -> None:
+    kernels.set_backend("numpy")
+    got = np.empty(1000)
+    kernels.normal_fill(np.random.default_rng(2), 0.3, got)
+    assert np.array_equal(got, np.random.default_rng(2).normal(0.0, 0.3, 1000))
