@@ -23,6 +23,7 @@ the reference path.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -201,7 +202,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     onset_slot[track] = np.arange(track.size)
     traj_slot = np.arange(m_all) if mode == 0 else onset_slot
     kept = np.arange(m_all) if mode == 0 else track
-    traj = np.empty((n_steps + 1, kept.size, 2))
+    traj = _traj_buffer(n_steps + 1, kept.size) if mode == 0 else np.empty((n_steps + 1, kept.size, 2))
     traj[0, :, 0] = fs[fk.X, kept]
     traj[0, :, 1] = fs[fk.Y, kept]
     if stream is None:
@@ -327,6 +328,24 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
             }
         )
     return {"passes": out, "fs": fs, "ist": ist}
+
+
+# This thread's trajectory buffer, kept from batch to batch: a batch's trajectories (~190 MB
+# in the paper's) are written once, and a fresh array each time cost a quarter of a batch in
+# the kernel's zeroing of new pages. At most TRAJECTORY_BUDGET_BYTES (batch.py): a bigger
+# batch streams its metrics instead.
+_TRAJ = threading.local()
+
+
+def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
+    """An uninitialised (n_rows, n_cols, 2) float64 array, valid until this thread's next
+    call (a batch's rows are made from it before the next batch starts)."""
+    need = n_rows * n_cols * 2
+    buf = getattr(_TRAJ, "buf", None)
+    if buf is None or buf.size < need:
+        _TRAJ.buf = None  # the old one is freed before the new one is faulted in
+        buf = _TRAJ.buf = np.empty(need)
+    return buf[:need].reshape(n_rows, n_cols, 2)
 
 
 def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
