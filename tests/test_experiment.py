@@ -414,3 +414,49 @@ def test_two_key_sweep_plots_one_line_per_other_value(tmp_path: Path) -> None:
         )
         assert float(r["success_rate"]) == pytest.approx(g["success_rate"])
     assert (out / "success_vs_spread_coeff.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _outputs(d: Path) -> dict[str, object]:
+    summary = json.loads((d / "summary.json").read_text())
+    for k in ("wall_time_s", "compute_s"):
+        summary.pop(k, None)
+    files = {n: (d / n).read_bytes() for n in ("flights.csv", "table1.csv", "table1.md")}
+    return {**files, "summary": summary}
+
+
+def test_several_experiments_in_one_pool_give_each_ones_own_bytes(tmp_path: Path) -> None:
+    """``run_experiments`` (one pool, each world's virtual plume measured once as a task of its
+    own, batches largest first across files, each report written as its file completes) gives
+    every file the bytes of its own ``run_experiment`` in one process."""
+    from plume_pilot.experiment import run_experiments
+
+    virtual = SMALL.replace(", y_half_width_m: 1.5", "").replace("time_limit_s: 60.0", "time_limit_s: 20.0")
+    texts = {
+        "a": virtual,
+        # Shares the TI 0.30 world with "a" (measured once), has one of its own, and batches
+        # of another size.
+        "b": virtual.replace("name: small", "name: other")
+        .replace("[0.05, 0.30]", "[0.30, 0.20]")
+        .replace("fields_per_batch: 2", "fields_per_batch: 3"),
+    }
+    specs = {k: load_spec(_write(tmp_path, t, f"{k}.yaml")) for k, t in texts.items()}
+    from plume_pilot.experiment.runner import forget_measurements
+
+    alone = {}
+    for k, (spec, groups) in specs.items():
+        forget_measurements()
+        alone[k] = _outputs(run_experiment(spec, groups, tmp_path / "alone" / k, workers=1))
+    forget_measurements()
+    items = [(spec, groups, tmp_path / "pool" / k) for k, (spec, groups) in specs.items()]
+    dirs = run_experiments(items, workers=2)
+    assert [d.name for d in dirs] == ["a", "b"]
+    for k in specs:
+        assert _outputs(tmp_path / "pool" / k) == alone[k]
+    # Interrupted after two batches over both, then resumed: the same bytes again.
+    forget_measurements()
+    part = [(spec, groups, tmp_path / "resumed" / k) for k, (spec, groups) in specs.items()]
+    run_experiments(part, workers=2, stop_after_batches=2)
+    assert not (tmp_path / "resumed" / "b" / "summary.json").exists()
+    run_experiments(part, workers=2, resume=True)
+    for k in specs:
+        assert _outputs(tmp_path / "resumed" / k) == alone[k]

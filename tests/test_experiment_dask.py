@@ -116,11 +116,18 @@ class _DyingBackend(DaskBackend):
         super().__init__(address)
         self.marker, self.victim = marker, victim
 
-    def run(self, fn, tasks, on_result, on_progress, interrupts) -> None:
+    def run_jobs(self, jobs, on_result, on_progress, interrupts) -> None:
+        import dataclasses
         import functools
 
-        wrapped = functools.partial(_die_once, str(self.marker), self.victim, fn)
-        super().run(wrapped, tasks, on_result, on_progress, interrupts)
+        # Only the batches (not the virtual-plume measurements) are wrapped.
+        jobs = [
+            dataclasses.replace(j, fn=functools.partial(_die_once, str(self.marker), self.victim, j.fn))
+            if j.key[0] == "batch"
+            else j
+            for j in jobs
+        ]
+        super().run_jobs(jobs, on_result, on_progress, interrupts)
 
 
 def test_a_lost_worker_costs_only_its_batch(cluster: str, local_run: Path, tmp_path: Path) -> None:

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from plume_pilot import report
 from plume_pilot.dataconf import ConfigError
 from plume_pilot.experiment import (
     ExperimentSpec,
@@ -34,7 +35,7 @@ from plume_pilot.experiment import (
     build_fields,
     load_spec,
     resolve_groups,
-    run_experiment,
+    run_experiments,
 )
 from plume_pilot.navigation import Navigator
 from sim import kernels
@@ -212,9 +213,10 @@ def _bench_sweep(paper_dir: Path, workers: int | None, out_dir: Path | None) -> 
         base = Path(out_dir) if out_dir else Path(tmp)
         tic = time.perf_counter()
         cpu0 = _cpu_s()
-        for spec, groups in loaded:
-            prog = Progress(len(groups) * spec.n_fields * spec.fliers_per_field, min_interval_s=30.0)
-            run_experiment(spec, groups, base / spec.name, workers=workers, progress=prog)
+        # As `plume-pilot experiment FILE...` runs them: one pool for all the files.
+        prog = Progress(2 * n, min_interval_s=30.0)
+        dirs = run_experiments([(s, g, base / s.name) for s, g in loaded], workers=workers, progress=prog)
+        report.write_combined(base, dirs)
         wall = time.perf_counter() - tic
         cpu = _cpu_s() - cpu0
     return {

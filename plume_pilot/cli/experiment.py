@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from plume_pilot import report
     from plume_pilot.dataconf import ConfigError
-    from plume_pilot.experiment import load_spec, run_experiment
+    from plume_pilot.experiment import load_spec, run_experiment, run_experiments
     from plume_pilot.experiment.dask_backend import DaskBackend
 
     if args.workers is not None and args.workers < 1:
@@ -104,12 +104,15 @@ def run(args: argparse.Namespace) -> int:
                     spec.seed if args.seed is None else args.seed,
                     progress=lambda m: print(m, file=sys.stderr, flush=True),
                 )
-                dirs.append(d)
-                continue
-            run_experiment(
-                spec, groups, d, workers=args.workers, seed=args.seed, resume=args.resume, backend=backend
-            )
             dirs.append(d)
+        if not args.plume_stats:
+            kw = {"workers": args.workers, "seed": args.seed, "resume": args.resume, "backend": backend}
+            if len(loaded) == 1:
+                run_experiment(loaded[0][0], loaded[0][1], dirs[0], **kw)
+            else:
+                # One pool for all the files: a file's batches start while another's finish.
+                d = out
+                run_experiments([(s, g, di) for (s, g), di in zip(loaded, dirs, strict=True)], **kw)
     except KeyboardInterrupt as e:
         # Ctrl-C, or the runner's own report of SIGINT/SIGTERM (a KeyboardInterrupt too).
         print(

@@ -21,6 +21,7 @@ from plume_pilot.experiment.runner import (
     build_fields,
     run_batch,
     run_experiment,
+    run_experiments,
     velocity_snapshot,
 )
 from plume_pilot.experiment.spec import (
@@ -64,6 +65,7 @@ __all__ = [
     "resolved_config",
     "run_batch",
     "run_experiment",
+    "run_experiments",
     "sense",
     "success_column",
     "velocity_snapshot",

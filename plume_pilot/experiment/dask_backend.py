@@ -25,14 +25,16 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from plume_pilot.experiment.workers import Interrupts
+from plume_pilot.experiment.workers import Dep, Interrupts, Job
 
 # How often this process looks for finished batches (and so for an interruption), s.
 _POLL_S = 0.2
 
 
-def _task(fn: Callable[..., Any], args: tuple) -> tuple[Any, int]:
-    """On a worker: the batch, and the flights it reported (progress is told on arrival)."""
+def _task(fn: Callable[..., Any], args: list, from_jobs: tuple[int, ...] = ()) -> tuple[Any, int]:
+    """On a worker: the batch, and the flights it reported (progress is told on arrival).
+    ``args[i]`` for ``i`` in ``from_jobs`` is another job's ``_task`` value (its result)."""
+    args = [a[0] if i in from_jobs else a for i, a in enumerate(args)]
     n = [0]
 
     def count(k: int) -> None:
@@ -99,17 +101,37 @@ class DaskBackend:
         """``fn(*task, on_progress=...)`` for every task on the cluster; the same contract as
         :func:`plume_pilot.experiment.workers.run_in_workers` (``on_result`` inside
         ``interrupts.deferred()``; a failing task raises ``RuntimeError``)."""
-        if not tasks:
+        jobs = [Job(i, fn, tuple(t)) for i, t in enumerate(tasks)]
+        self.run_jobs(jobs, lambda job, res: on_result(res), on_progress, interrupts)
+
+    def run_jobs(
+        self,
+        jobs: list[Job],
+        on_result: Callable[[Job, Any], None],
+        on_progress: Callable[[int], None],
+        interrupts: Interrupts,
+    ) -> None:
+        """Every job on the cluster, as :func:`~plume_pilot.experiment.workers.run_jobs_in_workers`:
+        a job's :class:`~plume_pilot.experiment.workers.Dep` arguments become the futures of
+        the jobs they name, so the scheduler starts it once they are done (on whichever
+        worker); earlier jobs first (priority)."""
+        if not jobs:
             return
         client = self.client
         run_id = uuid.uuid4().hex[:12]
         arrived: queue.Queue = queue.Queue()
-        futures = []
-        for i, t in enumerate(tasks):
-            # Earlier batches first (priority), so partial runs resume like local ones.
-            fut = client.submit(_task, fn, t, key=f"plume-pilot-{run_id}-{i}", pure=False, priority=-i)
+        futures: list[Any] = []
+        by_key: dict[Any, Any] = {}
+        for i, job in enumerate(jobs):
+            args = [by_key[a.key] if isinstance(a, Dep) else a for a in job.args]
+            from_jobs = tuple(k for k, a in enumerate(job.args) if isinstance(a, Dep))
+            fut = client.submit(
+                _task, job.fn, args, from_jobs, key=f"plume-pilot-{run_id}-{i}", pure=False, priority=-i
+            )
             fut.add_done_callback(lambda f, i=i: arrived.put(i))
             futures.append(fut)
+            by_key[job.key] = fut
+        needed = {d for j in jobs for d in j.deps}
         try:
             left = len(futures)
             while left:
@@ -125,13 +147,16 @@ class DaskBackend:
                     ) from exc
                 res, n = fut.result()
                 futures[i] = None
-                fut.release()
+                if jobs[i].key not in needed:
+                    fut.release()
+                    by_key.pop(jobs[i].key, None)
                 left -= 1
                 on_progress(n)
                 with interrupts.deferred():
-                    on_result(res)
+                    on_result(jobs[i], res)
         finally:
             with interrupts.held():
                 live = [f for f in futures if f is not None]
                 if live:
                     client.cancel(live)
+                by_key.clear()

@@ -15,6 +15,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,13 +40,28 @@ from plume_pilot.experiment.spec import (
     make_batches,
     resolved_config,
 )
-from plume_pilot.experiment.start import start_plumes
+from plume_pilot.experiment.start import measure_start_plume, start_plumes
 from plume_pilot.experiment.store import Store
-from plume_pilot.experiment.workers import ExperimentInterrupted, Interrupts, run_in_workers
+from plume_pilot.experiment.workers import (
+    Dep,
+    ExperimentInterrupted,
+    Interrupts,
+    Job,
+    run_jobs_in_workers,
+)
 from sim.config import WorldConfig
 from sim.plume import reference_threshold
 
-__all__ = ["FieldWorld", "Progress", "advance", "baseline_navigator", "build_fields", "run_batch"]
+__all__ = [
+    "FieldWorld",
+    "Progress",
+    "advance",
+    "baseline_navigator",
+    "build_fields",
+    "run_batch",
+    "run_experiment",
+    "run_experiments",
+]
 
 
 def velocity_snapshot(
@@ -120,12 +136,35 @@ class Progress:
         self.stream.flush()
 
 
-# -- an experiment -----------------------------------------------------------------------------
+# -- experiments -------------------------------------------------------------------------------
 def _run_batch_task(
-    spec: ExperimentSpec, group: Group, batch: Batch, seed: int, widths: Any, on_progress: Any
+    spec: ExperimentSpec, group: Group, batch: Batch, seed: int, plume: dict | None, on_progress: Any
 ) -> dict:
-    """A worker's task (module level, so a spawned worker can import it)."""
+    """A worker's task (module level, so a spawned worker can import it); ``plume``: the
+    summary of the group's measured virtual plume, the start region's width."""
+    widths = None if plume is None else (np.array(plume["x_m"]), np.array(plume["half_width_m"]))
     return run_batch(spec, group, batch, seed, on_progress=on_progress, start_half_width=widths)
+
+
+def _measure_task(
+    world: WorldConfig, threshold: float, seed: int, x_min_m: float, x_max_m: float, on_progress: Any
+) -> dict:
+    """A worker's task: one world's virtual plume (``experiment.start``), as its summary."""
+    return measure_start_plume(world, threshold, seed, x_min_m, x_max_m).summary()
+
+
+@dataclass
+class _Experiment:
+    """One experiment of a run: its batches, store and what is left to do."""
+
+    spec: ExperimentSpec
+    groups: list[Group]
+    seed: int
+    cfg: dict
+    batches: list[Batch]
+    store: Store
+    todo: list[Batch] = field(default_factory=list)
+    reported: bool = False
 
 
 def run_experiment(
@@ -151,93 +190,209 @@ def run_experiment(
     ``stop_after_batches`` ends the run after that many new batches (as an interruption
     would), leaving a resumable directory; used by the tests.
 
-    ``backend``: where batches run instead of the local process pool, an object with
-    ``run(fn, tasks, on_result, on_progress, interrupts)`` such as
-    :class:`~plume_pilot.experiment.dask_backend.DaskBackend`; ``workers`` is then unused.
+    ``backend``: where batches run instead of the local process pool, such as
+    :class:`~plume_pilot.experiment.dask_backend.DaskBackend` (an object with
+    ``run_jobs(jobs, on_result, on_progress, interrupts)``, or only
+    ``run(fn, tasks, on_result, on_progress, interrupts)``); ``workers`` is then unused.
     """
+    return run_experiments(
+        [(spec, groups, out_dir)],
+        workers=workers,
+        seed=seed,
+        resume=resume,
+        progress=progress,
+        stop_after_batches=stop_after_batches,
+        make_report=make_report,
+        backend=backend,
+    )[0]
+
+
+def run_experiments(
+    items: list[tuple[ExperimentSpec, list[Group], str | Path]],
+    *,
+    workers: int | None = None,
+    seed: int | None = None,
+    resume: bool = False,
+    progress: Progress | None = None,
+    stop_after_batches: int | None = None,
+    make_report: bool = True,
+    backend: Any = None,
+) -> list[Path]:
+    """:func:`run_experiment` of several experiments ``(spec, groups, out_dir)`` in one pool
+    of workers; returns their directories. Each world's virtual plume is measured once (a
+    task of its own, before the batches that need it), the batches then run largest first
+    across all the experiments, and each experiment's outputs are written as soon as its
+    last batch is in, while the workers go on with the others': no core waits for one
+    experiment to end before the next starts. The outputs are those of one
+    :func:`run_experiment` per item, byte for byte (a batch's rows depend only on its seed and
+    fields). ``stop_after_batches`` counts batches over all the items, in their order."""
     t0 = time.monotonic()
-    seed = spec.seed if seed is None else seed
-    cfg = resolved_config(spec, groups, seed)
-    batches = make_batches(spec, groups)
-    store = Store(out_dir, spec, groups, batches)
-    with Interrupts() as interrupts:
-        store.open(cfg, seed, resume)
-        try:
-            done = store.finished()
-            todo = [b for b in batches if b.index not in done]
-            # Every batch flies the strategy and the straight-upwind baseline.
-            n_of = {b.index: 2 * len(b.fields) * spec.fliers_per_field for b in batches}
-            # The start region's width is measured by the batches themselves, once per world
-            # and worker (experiment.start), so distinct worlds are measured in parallel.
-            # Worlds measured by earlier runs of this process are not measured again.
-            plume_summaries = {
-                g.index: _MEASURED[k] for g in groups if (k := _plume_key(spec, g, seed)) in _MEASURED
-            }
-
-            def keep(res: dict) -> None:
-                if res.get("virtual_plume") is not None:
-                    g = groups[batches[res["batch"]].group]
-                    plume_summaries[g.index] = _MEASURED[_plume_key(spec, g, seed)] = res["virtual_plume"]
-                store.add(res)
-
-            def widths(g: int) -> tuple[np.ndarray, np.ndarray] | None:
-                vp = plume_summaries.get(g)
-                return None if vp is None else (np.array(vp["x_m"]), np.array(vp["half_width_m"]))
-
-            prog = progress or Progress(sum(n_of.values()))
-            prog.start(sum(n_of[i] for i in done))
-            if workers is None:
-                workers = os.cpu_count() or 1
-            workers = max(1, min(workers, len(todo) or 1))
-            if stop_after_batches is not None:
-                todo = todo[:stop_after_batches]
-            tasks = [(spec, groups[b.group], b, seed, widths(b.group)) for b in todo]
-            if backend is not None:
-                backend.run(_run_batch_task, tasks, keep, prog.update, interrupts)
-            elif workers == 1:
-                for b in todo:
-                    res = run_batch(
-                        spec,
-                        groups[b.group],
-                        b,
-                        seed,
-                        on_progress=prog.update,
-                        start_half_width=widths(b.group),
-                    )
-                    with interrupts.deferred():
-                        keep(res)
-            else:
-                # Forked workers inherit the compiled batch loop instead of each loading it.
-                warm.warm_up()
-                run_in_workers(_run_batch_task, tasks, workers, keep, prog.update, interrupts)
-        except ExperimentInterrupted as e:
-            raise ExperimentInterrupted(
-                e.signum,
-                f"{e}: {len(store.finished())} of {len(batches)} batches kept in {store.out}; "
-                "resume to complete the run",
-            ) from None
-        finally:
-            with interrupts.held():
-                store.close()
-    if store.complete():
-        store.assemble()
-        if make_report:
-            snap_group = _snapshot_group(groups)
-            g = groups[snap_group]
-            snap = velocity_snapshot(g.world, seed, snap_group, threshold=g.detector.threshold)
-            snap["group"] = snap_group
-            report.write_experiment_outputs(
-                store.out,
+    exps = []
+    for spec, groups, out_dir in items:
+        s = spec.seed if seed is None else seed
+        batches = make_batches(spec, groups)
+        exps.append(
+            _Experiment(
                 spec,
                 groups,
-                cfg,
-                snap,
-                wall_time_s=time.monotonic() - t0,
-                compute_s=store.compute_s(),
-                paths=store.sample_paths(),
-                virtual_plumes=_virtual_plumes(spec, groups, seed, plume_summaries),
+                s,
+                resolved_config(spec, groups, s),
+                batches,
+                Store(out_dir, spec, groups, batches),
             )
-    return store.out
+        )
+    with Interrupts() as interrupts:
+        try:
+            for e in exps:
+                e.store.open(e.cfg, e.seed, resume)
+            for e in exps:
+                done = e.store.finished()
+                e.todo = [b for b in e.batches if b.index not in done]
+            if stop_after_batches is not None:
+                left = stop_after_batches
+                for e in exps:
+                    e.todo, left = e.todo[:left], max(0, left - len(e.todo))
+            jobs, plume_of = _jobs(exps)
+            # Every batch flies the strategy and the straight-upwind baseline.
+            n_of = {
+                (i, b.index): 2 * len(b.fields) * e.spec.fliers_per_field
+                for i, e in enumerate(exps)
+                for b in e.batches
+            }
+            todo_keys = {(i, b.index) for i, e in enumerate(exps) for b in e.todo}
+            prog = progress or Progress(sum(n_of.values()))
+            prog.start(sum(n for k, n in n_of.items() if k not in todo_keys))
+
+            def keep(job: Job, res: Any) -> None:
+                if job.key[0] == "measure":
+                    _MEASURED[plume_of[job.key]] = res
+                    return
+                e = exps[job.key[1]]
+                e.store.add(res)
+                if make_report and e.store.complete():
+                    _finish(e, t0)
+
+            n_batches = len(todo_keys)
+            if workers is None:
+                workers = os.cpu_count() or 1
+            workers = max(1, min(workers, n_batches or 1))
+            if backend is not None:
+                _on_backend(backend, jobs, keep, prog.update, interrupts)
+            elif workers == 1:
+                _here(jobs, keep, prog.update, interrupts)
+            elif jobs:
+                # Forked workers inherit the compiled batch loop instead of each loading it.
+                warm.warm_up()
+                run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts)
+        except ExperimentInterrupted as e:
+            kept = ", ".join(
+                f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps
+            )
+            raise ExperimentInterrupted(e.signum, f"{e}: {kept}; resume to complete the run") from None
+        finally:
+            with interrupts.held():
+                for e in exps:
+                    e.store.close()
+    for e in exps:
+        if not e.reported and e.store.complete():
+            if make_report:
+                _finish(e, t0)
+            else:
+                e.store.assemble()
+    return [e.store.out for e in exps]
+
+
+def _jobs(exps: list[_Experiment]) -> tuple[list[Job], dict]:
+    """The run's tasks: the virtual-plume measurements not yet made (one per world), then
+    every batch, largest first (the last to finish are small), each waiting for its world's
+    measurement. Also: measurement job -> its ``_MEASURED`` key."""
+    measures: list[Job] = []
+    plume_of: dict = {}
+    job_of: dict = {}
+    batches = []
+    for i, e in enumerate(exps):
+        st = e.spec.start
+        for b in e.todo:
+            g = e.groups[b.group]
+            plume: Any = None
+            if st.uses_virtual_plume:
+                k = _plume_key(e.spec, g, e.seed)
+                if k in _MEASURED:
+                    plume = _MEASURED[k]
+                else:
+                    if k not in job_of:
+                        job_of[k] = ("measure", len(measures))
+                        plume_of[job_of[k]] = k
+                        args = (g.world, float(g.detector.threshold), e.seed, st.x_min_m, st.x_max_m)
+                        measures.append(Job(job_of[k], _measure_task, args))
+                    plume = Dep(job_of[k])
+            cost = len(b.fields) * e.spec.fliers_per_field * e.spec.time_limit_s
+            batches.append(
+                (
+                    -cost,
+                    len(batches),
+                    Job(("batch", i, b.index), _run_batch_task, (e.spec, g, b, e.seed, plume)),
+                )
+            )
+    return measures + [j for _, _, j in sorted(batches, key=lambda t: t[:2])], plume_of
+
+
+def _here(jobs: list[Job], keep: Any, on_progress: Any, interrupts: Interrupts) -> None:
+    """The jobs in this process, in order (a job's dependencies come before it)."""
+    results: dict = {}
+    for job in jobs:
+        res = job.fn(*job.resolved(results), on_progress=on_progress)
+        if job.key[0] == "measure":
+            results[job.key] = res
+        with interrupts.deferred():
+            keep(job, res)
+
+
+def _on_backend(backend: Any, jobs: list[Job], keep: Any, on_progress: Any, interrupts: Interrupts) -> None:
+    """The jobs on ``backend``: with their dependencies if it takes jobs, else the
+    measurements first and then the batches, as plain tasks."""
+    if hasattr(backend, "run_jobs"):
+        backend.run_jobs(jobs, keep, on_progress, interrupts)
+        return
+    results: dict = {}
+    for wave in ([j for j in jobs if not j.deps], [j for j in jobs if j.deps]):
+        by_fn: dict = {}
+        for j in wave:
+            by_fn.setdefault(j.fn, []).append(j)
+        for fn, js in by_fn.items():
+            it = iter(js)
+
+            def one(res: Any, it: Any = it) -> None:
+                job = next(it)
+                if job.key[0] == "measure":
+                    results[job.key] = res
+                keep(job, res)
+
+            backend.run(fn, [j.resolved(results) for j in js], one, on_progress, interrupts)
+
+
+def _finish(e: _Experiment, t0: float) -> None:
+    """flights.csv in batch order, then the report (summary.json, tables, figures)."""
+    e.store.close()
+    e.store.assemble()
+    e.reported = True
+    spec, groups, seed = e.spec, e.groups, e.seed
+    snap_group = _snapshot_group(groups)
+    g = groups[snap_group]
+    snap = velocity_snapshot(g.world, seed, snap_group, threshold=g.detector.threshold)
+    snap["group"] = snap_group
+    measured = {g.index: _MEASURED[k] for g in groups if (k := _plume_key(spec, g, seed)) in _MEASURED}
+    report.write_experiment_outputs(
+        e.store.out,
+        spec,
+        groups,
+        e.cfg,
+        snap,
+        wall_time_s=time.monotonic() - t0,
+        compute_s=e.store.compute_s(),
+        paths=e.store.sample_paths(),
+        virtual_plumes=_virtual_plumes(spec, groups, seed, measured),
+    )
 
 
 # Virtual-plume summaries measured by this process's runs, by what they depend on.

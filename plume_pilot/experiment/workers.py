@@ -20,7 +20,8 @@ import signal
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Hashable, Iterator
+from dataclasses import dataclass
 from queue import Empty
 from typing import Any
 
@@ -106,7 +107,7 @@ def _die_with_parent() -> None:
             pass
 
 
-def _worker_main(fn: Callable[..., Any], tasks: Any, results: Any) -> None:
+def _worker_main(tasks: Any, results: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent()
@@ -114,13 +115,37 @@ def _worker_main(fn: Callable[..., Any], tasks: Any, results: Any) -> None:
         task = tasks.get()
         if task is None:
             return
-        key, args = task
+        key, fn, args = task
         try:
             res = fn(*args, on_progress=lambda n, key=key: results.put(("progress", key, n)))
         except Exception:
             results.put(("error", key, traceback.format_exc()))
             return
         results.put(("done", key, res))
+
+
+@dataclass(frozen=True)
+class Dep:
+    """An argument of a :class:`Job` that is the result of the job ``key`` (run first)."""
+
+    key: Hashable
+
+
+@dataclass(frozen=True)
+class Job:
+    """``fn(*args, on_progress=...)``, where an argument :class:`Dep` ``(k)`` stands for the
+    result of job ``k``: the job is started only once every such job has finished."""
+
+    key: Hashable
+    fn: Callable[..., Any]
+    args: tuple
+
+    @property
+    def deps(self) -> list[Hashable]:
+        return [a.key for a in self.args if isinstance(a, Dep)]
+
+    def resolved(self, results: dict) -> tuple:
+        return tuple(results[a.key] if isinstance(a, Dep) else a for a in self.args)
 
 
 def run_in_workers(
@@ -138,22 +163,57 @@ def run_in_workers(
     ``RuntimeError`` with the worker's traceback. However this returns or raises, every
     worker process has been stopped and reaped.
     """
+    jobs = [Job(i, fn, tuple(t)) for i, t in enumerate(tasks)]
+    run_jobs_in_workers(jobs, workers, lambda job, res: on_result(res), on_progress, interrupts)
+
+
+def run_jobs_in_workers(
+    jobs: list[Job],
+    workers: int,
+    on_result: Callable[[Job, Any], None],
+    on_progress: Callable[[int], None],
+    interrupts: Interrupts,
+) -> None:
+    """Every job in ``workers`` processes, started in list order as their dependencies are
+    met (a job's :class:`Dep` must be an earlier job). The parent hands out work as workers
+    free up, a job ahead per worker, so a worker never waits for the parent (writing a
+    report, say). ``on_result(job, result)`` and the rest as :func:`run_in_workers`."""
     ctx = multiprocessing.get_context()
     if ctx.get_start_method() == "fork":
         # Forked workers inherit the compiled kernels instead of each loading them.
         kernels.warm_up()
     task_q, result_q = ctx.Queue(), ctx.Queue()
-    procs = [
-        ctx.Process(target=_worker_main, args=(fn, task_q, result_q), daemon=True) for _ in range(workers)
-    ]
+    procs = [ctx.Process(target=_worker_main, args=(task_q, result_q), daemon=True) for _ in range(workers)]
+    by_key = {j.key: j for j in jobs}
+    waiting = list(jobs)
+    results: dict[Hashable, Any] = {}  # of the jobs others depend on
+    needed = {d for j in jobs for d in j.deps}
+    finished: set[Hashable] = set()
+    ahead = 2 * workers
     try:
         for p in procs:
             p.start()
-        for i, t in enumerate(tasks):
-            task_q.put((i, t))
-        for _ in procs:
-            task_q.put(None)
-        left = len(tasks)
+        sent = 0
+        left = len(jobs)
+        closed: list[bool] = []
+
+        def feed() -> None:
+            nonlocal sent
+            i = 0
+            while sent < ahead and i < len(waiting):
+                job = waiting[i]
+                if all(d in finished for d in job.deps):
+                    task_q.put((job.key, job.fn, job.resolved(results)))
+                    waiting.pop(i)
+                    sent += 1
+                else:
+                    i += 1
+            if not waiting and not closed:
+                closed.append(True)
+                for _ in procs:
+                    task_q.put(None)
+
+        feed()
         while left:
             try:
                 kind, key, payload = result_q.get(timeout=_POLL_S)
@@ -168,8 +228,13 @@ def run_in_workers(
                 on_progress(payload)
             elif kind == "done":
                 left -= 1
+                sent -= 1
+                if key in needed:
+                    results[key] = payload
+                finished.add(key)
+                feed()
                 with interrupts.deferred():
-                    on_result(payload)
+                    on_result(by_key[key], payload)
             else:
                 raise RuntimeError(f"batch {key} failed in a worker process:\n{payload}")
     finally:
