@@ -52,12 +52,16 @@ C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
 # Constants vector (cst).
 K_DT, K_THR, K_BAND, K_MASS, K_NORM, K_AH, K_AZ, K_BH, K_BZ = range(9)
 K_DZ, K_PERIOD, K_U, K_MEANDER_A, K_MEANDER_P, K_RMS, K_FLOOR, K_RETIRE_EVERY = range(9, 17)
+K_COARSE = 17
+N_CST = 18
 # Loop state vector (lst, float64) and counters (lc, int64).
 L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
 C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)
 C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
 
 _EPS_S = 1e-9
+# Relative margin for the rounding of a coarse sum (a few ulps per term; far below the band).
+_SAFE = 1e-12
 
 
 @_jit
@@ -257,17 +261,23 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
     ih = np.empty(n_p)
     zt = np.empty(n_p)
     rc = np.empty(n_p)
+    rq = np.empty(n_p)
     floor = cst[K_FLOOR] / n_p
+    coarse = cst[K_COARSE] / n_p
     dz2 = cst[K_DZ] * cst[K_DZ]
+    bh, bz = cst[K_BH], cst[K_BZ]
     for j in range(n_p):
         age = max(tp - rel_t[ps + j], 1e-9)
-        sh = cst[K_AH] * age ** cst[K_BH]
-        sz = cst[K_AZ] * age ** cst[K_BZ]
+        # x ** 1.0 is x exactly: the pow call is skipped for the default exponents.
+        sh = cst[K_AH] * (age if bh == 1.0 else age**bh)
+        sz = cst[K_AZ] * (age if bz == 1.0 else age**bz)
         amp[j] = cst[K_MASS] / (cst[K_NORM] * sh * sh * sz)
         ih[j] = 0.5 / (sh * sh)
         zt[j] = dz2 * (0.5 / (sz * sz))
         lg = math.log(amp[j] / floor)
         rc[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
+        lg = math.log(amp[j] / coarse)
+        rq[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
     # Puffs of each field ordered by x (absolute indices): the last order, less the retired,
     # the released first (they are at the source, upwind of the rest), insertion-sorted
     # (the puffs barely move between steps).
@@ -302,6 +312,41 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
     lc[C_ORDER_PE] = pe
     hi_env = np.empty((n_f, n_p))
     lo_env = np.empty((n_f, n_p))
+    _envelopes(pxy, order, rc, ps, hi_env, lo_env)
+    hi_q = np.empty((n_f, n_p))
+    lo_q = np.empty((n_f, n_p))
+    _envelopes(pxy, order, rq, ps, hi_q, lo_q)
+    n_exact = 0
+    band = cst[K_BAND] * thr
+    # A reading decides a detection only by its side of the threshold, and only outside the
+    # band; the coarse sum (terms above ``coarse`` each) is below the reading by less than
+    # P * coarse = 1e-3 C*, so it decides alone unless it lies within that of C*.
+    sure_above = (thr + band) * (1 + _SAFE)
+    sure_below = (thr - band) * (1 - _SAFE) - cst[K_COARSE]
+    for i in range(m_all):
+        if ist[DONE_F, i]:
+            fs[CONC, i] = np.nan
+            continue
+        f = field_of[i]
+        qx = fs[X, i]
+        qy = fs[Y, i]
+        c = _window_sum(pxy, order, amp, ih, zt, rq, ps, hi_q[f], lo_q[f], f, qx, qy)
+        if c >= sure_above or c < sure_below:
+            fs[CONC, i] = c
+            continue
+        c = _window_sum(pxy, order, amp, ih, zt, rc, ps, hi_env[f], lo_env[f], f, qx, qy)
+        fs[CONC, i] = c
+        if abs(c - thr) <= band:
+            exact_idx[n_exact] = i
+            n_exact += 1
+    return n_exact
+
+
+@_jit
+def _envelopes(pxy, order, rc, ps, hi_env, lo_env):
+    """Per field, over the puffs in x order: the running max of x + rc and the running min
+    from the right of x - rc (monotone, so a point's window is two binary searches)."""
+    n_f, n_p = hi_env.shape
     for f in range(n_f):
         mx = -np.inf
         for a in range(n_p):
@@ -313,33 +358,25 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
             j = order[f, a]
             mn = min(mn, pxy[f, j, 0] - rc[j - ps])
             lo_env[f, a] = mn
-    n_exact = 0
-    band = cst[K_BAND] * thr
-    for i in range(m_all):
-        if ist[DONE_F, i]:
-            fs[CONC, i] = np.nan
+
+
+@_jit
+def _window_sum(pxy, order, amp, ih, zt, rc, ps, hi_env, lo_env, f, qx, qy):
+    """Eq. (1) at (qx, qy) of field ``f`` over the puffs within ``rc`` of it, in x order."""
+    lo = np.searchsorted(hi_env, qx, side="left")
+    hi = np.searchsorted(lo_env, qx, side="right")
+    c = 0.0
+    for w in range(lo, hi):
+        j = order[f, w]
+        r = rc[j - ps]
+        if r < 0:
             continue
-        f = field_of[i]
-        qx = fs[X, i]
-        qy = fs[Y, i]
-        lo = np.searchsorted(hi_env[f], qx, side="left")
-        hi = np.searchsorted(lo_env[f], qx, side="right")
-        c = 0.0
-        for w in range(lo, hi):
-            j = order[f, w]
-            r = rc[j - ps]
-            if r < 0:
-                continue
-            dx = qx - pxy[f, j, 0]
-            dy = qy - pxy[f, j, 1]
-            r2 = dx * dx + dy * dy
-            if r2 <= r * r:
-                c += amp[j - ps] * math.exp(-(r2 * ih[j - ps] + zt[j - ps]))
-        fs[CONC, i] = c
-        if abs(c - thr) <= band:
-            exact_idx[n_exact] = i
-            n_exact += 1
-    return n_exact
+        dx = qx - pxy[f, j, 0]
+        dy = qy - pxy[f, j, 1]
+        r2 = dx * dx + dy * dy
+        if r2 <= r * r:
+            c += amp[j - ps] * math.exp(-(r2 * ih[j - ps] + zt[j - ps]))
+    return c
 
 
 @_jit

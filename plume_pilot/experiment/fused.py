@@ -150,7 +150,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     pp = puffs.params
     wp = wind.params
     rms = wp.fluctuation_rms_m_s
-    cst = np.zeros(17)
+    cst = np.zeros(fk.N_CST)
     cst[fk.K_DT] = dt
     cst[fk.K_THR] = puffs.threshold
     cst[fk.K_BAND] = plume_mod._EXACT_BAND
@@ -167,6 +167,8 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     cst[fk.K_MEANDER_P] = wp.meander_period_s
     cst[fk.K_RMS] = rms
     cst[fk.K_FLOOR] = puffs.threshold * (1e-3 * plume_mod._EXACT_BAND)
+    # The coarse pass's cut-off (all its omitted terms together: 1e-3 C*, _fused_kernel).
+    cst[fk.K_COARSE] = puffs.threshold * 1e-3
     cst[fk.K_RETIRE_EVERY] = plume_mod._RETIRE_EVERY_S
 
     lst = np.zeros(3)
