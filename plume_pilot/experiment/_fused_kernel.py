@@ -8,9 +8,12 @@ the threshold's band (``sim.plume.reference_concentration``), more wind draws, o
 room. Each step is the numpy reference's (``batch._fly``) operation for operation: the
 same IEEE operations in the same order, where the reference's numpy functions give the
 scalar library's bits (``hypot``, ``sin``, ``cos``, tested); powers of the cast growth come
-from a table numpy computed. Readings are windowed sums with the scalar ``exp``: they equal
-the reference's to far inside the threshold's band, and readings within the band are
-resummed exactly, so detections are the reference's.
+from a table numpy computed. Readings are windowed sums with the scalar ``exp``, in two
+passes: a coarse window (each term left out below 1e-3 C*/P) settles every reading more than
+1e-3 C* from the threshold, on its side; the rest are summed over the fine window (terms
+below 1e-12 C*/P left out), equal to the reference's to far inside the threshold's band, and
+readings within the band are resummed exactly, so detections are the reference's. (A
+reading's value is used only for its side of the threshold.)
 """
 
 from __future__ import annotations
