@@ -264,3 +264,54 @@ def normal_fill(rng, scale, out):
     in ``tests/test_kernels.py``), without numpy's per-call overhead."""
     for i in range(out.size):
         out[i] = 0.0 + scale * rng.standard_normal()
+
+
+@_jit
+def retire_count(x, rel_t, t, coef, edges, limit, band):
+    """``sim.retire.n_retirable``'s loop with the scalar ``pow``/``log``/``exp`` (numpy's to a
+    few ulps): returns (n, settled). Every decision whose margin is below ``band`` (relative)
+    is left undecided: the count stops there with ``settled`` 0, and numpy decides from that
+    puff on. ``coef``: a_h, a_z, B_h, B_z, puff mass, (2 pi)^1.5, the negligible level,
+    the margin level, the floor and the growth power ``p``."""
+    n_f, n_p = x.shape
+    a_h, a_z, bh, bz, mass, norm = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
+    negl, lim, floor, p = coef[6], coef[7], coef[8], coef[9]
+    amp = np.empty(n_p)
+    sh = np.empty(n_p)
+    reach = np.empty(n_p)
+    max_reach = 0.0
+    for j in range(n_p):
+        age = max(t - rel_t[j], 1e-9)
+        s_h = a_h * age**bh
+        s_z = a_z * age**bz
+        amp[j] = mass / (norm * s_h * s_h * s_z)
+        ih = 0.5 / (s_h * s_h)
+        sh[j] = math.sqrt(0.5 / ih)
+        lg = math.log(amp[j] / negl)
+        reach[j] = sh[j] * math.sqrt(2.0 * max(lg, 0.0))
+        max_reach = max(max_reach, reach[j])
+    order = np.empty((n_f, n_p), dtype=np.int64)
+    xs = np.empty((n_f, n_p))
+    for f in range(n_f):
+        order[f] = np.argsort(x[f], kind="mergesort")
+        for a in range(n_p):
+            xs[f, a] = x[f, order[f, a]]
+    xj = np.empty(n_f)
+    n = 0
+    while n < limit:
+        if abs(amp[n] - lim) <= band * lim or abs(amp[n] - negl) <= band * negl:
+            return n, 0
+        if amp[n] >= lim:
+            return n, 1
+        w = reach[n]
+        if w > 0:
+            for f in range(n_f):
+                xj[f] = x[f, n]
+            hi_band = lim * (1 + 1e-9)
+            b = retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, hi_band)
+            if b > hi_band:
+                return n, 1
+            if not b < lim * (1 - 1e-9):
+                return n, 0
+        n += 1
+    return n, 1

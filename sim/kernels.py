@@ -182,6 +182,7 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             c.scaled_row_sums,
             c.retire_bound,
             c.normal_fill,
+            c.retire_count,
         )
         # Load the retirement bound now too: a PuffField first needs it only once its oldest
         # puffs fade (a minute in), and loading it then would stall the process that long.
@@ -200,7 +201,33 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             0.0,
         )
         c.normal_fill(np.random.default_rng(0), 1.0, np.empty(1))
+        c.retire_count(np.zeros((1, 2)), np.zeros(2), 1.0, np.ones(10), np.linspace(-1.0, 1.0, 3), 1, 1e-12)
     return _jitted
+
+
+def retire_count(
+    x: np.ndarray,
+    release_t_s: np.ndarray,
+    t_s: float,
+    coef: np.ndarray,
+    edges: np.ndarray,
+    limit: int,
+    band: float,
+) -> tuple[int, bool]:
+    """The retirement count of ``sim.retire`` compiled, from the puffs' x (F, P) and release
+    times: (n, settled). Not settled: a decision at puff ``n`` lay within ``band`` of its
+    margin, where the scalar functions might not give numpy's answer; numpy decides from
+    there (every earlier decision was clear of its margin, so numpy's too)."""
+    n, settled = _compiled()[7](
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(release_t_s, dtype=np.float64),
+        float(t_s),
+        coef,
+        edges,
+        int(limit),
+        float(band),
+    )
+    return int(n), bool(settled)
 
 
 def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None:

@@ -10,6 +10,7 @@ bound computed to decide. The decisions, so the puffs retired, are numpy's eithe
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -19,6 +20,16 @@ from sim import kernels
 
 # Relative band around the margin inside which the compiled bound does not decide.
 _DECIDE_BAND = 1e-9
+# Relative band around the amplitude tests inside which the compiled count does not decide
+# (the scalar pow/log are numpy's to a few ulps).
+_CLOSE_CALL = 1e-12
+# (2 pi)^1.5, as sim.plume's _NORM (the amplitude's normalisation).
+_NORM = (2 * math.pi) ** 1.5
+
+
+@functools.lru_cache(maxsize=8)
+def _edges(cells: int) -> np.ndarray:
+    return np.linspace(-1.0, 1.0, cells + 1)
 
 
 def reach_m(amp: np.ndarray, sigma_h_m: np.ndarray, negligible: float) -> np.ndarray:
@@ -45,9 +56,35 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
     limit = n_p - 1 if max_n is None else min(max_n, n_p - 1)
     if limit <= 0:
         return 0
+    thr = field.threshold
+    # Only where the compiled kernels are already loaded: a process that never sums with them
+    # (the SITL's world) must not import numba mid-flight for this (a ~1 s stall).
+    compiled = kernels.backend() == "compiled" and kernels.loaded()
+    start = 0
+    if compiled:
+        # The whole count compiled; numpy takes over only at a decision too close to call.
+        prm = field.params
+        coef = np.array(
+            [
+                field.a_h,
+                field.a_z,
+                prm.growth_exponent_h,
+                prm.growth_exponent_z,
+                prm.puff_mass,
+                _NORM,
+                negligible * thr,
+                margin * thr,
+                n_p * negligible * thr,
+                field._growth_power(),
+            ]
+        )
+        start, settled = kernels.retire_count(
+            field.xy[:, :, 0], field.release_t_s, field.t_s, coef, _edges(cells), limit, _CLOSE_CALL
+        )
+        if settled:
+            return start
     amp, ih, _iz = field._terms()
     sh = np.sqrt(0.5 / ih)
-    thr = field.threshold
     reach = reach_m(amp, sh, negligible * thr)
     max_reach = float(reach.max())
     x = field.xy[:, :, 0]
@@ -57,10 +94,7 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
     p = field._growth_power()
     lim = margin * thr
     floor = n_p * negligible * thr
-    # Only where the compiled kernels are already loaded: a process that never sums with them
-    # (the SITL's world) must not import numba mid-flight for this (a ~1 s stall).
-    compiled = kernels.backend() == "compiled" and kernels.loaded()
-    n = 0
+    n = start
     while n < limit:
         # Necessary: the puff's own peak (part of the total) is below the margin.
         if amp[n] >= lim:

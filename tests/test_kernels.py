@@ -189,3 +189,28 @@ def test_numpy_backend_normals_are_numpys(backend: None) -> None:
     got = np.empty(1000)
     kernels.normal_fill(np.random.default_rng(2), 0.3, got)
     assert np.array_equal(got, np.random.default_rng(2).normal(0.0, 0.3, 1000))
+
+
+@pytest.mark.parametrize(
+    "wind",
+    [WindParams(gust_amplitude=0.5), WindParams(turbulence_intensity=0.3, meander_amplitude_m_s=0.2)],
+)
+def test_compiled_retirement_count_is_numpys(wind: WindParams, backend: None) -> None:
+    """``kernels.retire_count`` (the whole count compiled) retires exactly the puffs numpy's
+    count does, at every check of a long run (puffs retire about once a second)."""
+    kernels.set_backend("compiled")
+    kernels.warm_up()
+    pf = _field(wind, 4, 150.0, seed=11)
+    pf._next_retire_s = np.inf  # retired here, by the count under test
+    counts = []
+    for k in range(1200):
+        pf.step(0.05)
+        if k % 5:
+            continue
+        kernels.set_backend("numpy")
+        want = pf.n_retirable()
+        kernels.set_backend("compiled")
+        assert pf.n_retirable() == want
+        pf._drop_oldest(want)
+        counts.append(want)
+    assert max(counts) >= 1 and min(counts) == 0  # both outcomes were tested
