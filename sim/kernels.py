@@ -230,12 +230,16 @@ def retire_count(
     return int(n), bool(settled)
 
 
+_COMPILED_DRAWS_MIN = 4096
+
+
 def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None:
     """``out[:] = rng.normal(0.0, scale, out.size)`` (``out`` contiguous float64, 1-D), the
     same numbers and the same generator state after, compiled where this process has loaded
     the kernels (numba's ziggurat is numpy's: ~3x faster without numpy's per-call overhead),
     else numpy's own call."""
-    if _backend == "compiled" and _jitted:
+    # Passing a Generator to compiled code costs ~20 us a call: numpy is faster below this.
+    if _backend == "compiled" and _jitted and out.size >= _COMPILED_DRAWS_MIN:
         _jitted[6](rng, float(scale), out)
     else:
         out[:] = rng.normal(0.0, scale, out.size)

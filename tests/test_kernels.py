@@ -166,6 +166,8 @@ def test_compiled_normals_are_numpys_draw_for_draw(bit_generator: type, backend:
     """``kernels.normal_fill`` (numba's ziggurat) gives ``Generator.normal``'s numbers and
     leaves the generator where numpy leaves it, in chunks of any size, interleaved with
     numpy's own draws; millions of draws reach the ziggurat's rare tail and wedge paths."""
+    from sim import _compiled as compiled
+
     kernels.set_backend("compiled")
     kernels.warm_up()
     for seed in range(3):
@@ -174,13 +176,14 @@ def test_compiled_normals_are_numpys_draw_for_draw(bit_generator: type, backend:
         for n in (1, 7, 4096, 1_000_003, 3):
             want = ref.normal(0.0, 0.17, n)
             got = np.empty(n)
-            kernels.normal_fill(fast, 0.17, got)
+            compiled.normal_fill(fast, 0.17, got)  # the kernel itself, whatever the size
             assert np.array_equal(want.view(np.int64), got.view(np.int64))
             # numpy's next draws follow on from the same state.
             assert ref.standard_normal() == fast.standard_normal()
         assert np.array_equal(ref.bit_generator.random_raw(8), fast.bit_generator.random_raw(8))
     tail = np.empty(2_000_000)
     kernels.normal_fill(np.random.default_rng(5), 1.0, tail)
+    assert np.array_equal(tail, np.random.default_rng(5).normal(0.0, 1.0, tail.size))
     assert np.abs(tail).max() > 3.6541528853610088  # the ziggurat's tail was drawn from
 
 

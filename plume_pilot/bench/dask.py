@@ -71,7 +71,7 @@ def bench_dask(
                     groups,
                     out,
                     backend=backend,
-                    progress=Progress(n, min_interval_s=60.0),
+                    progress=Progress(2 * n, min_interval_s=60.0),
                     make_report=False,
                 )
                 walls[w] = time.perf_counter() - tic
