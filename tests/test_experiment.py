@@ -460,3 +460,28 @@ def test_several_experiments_in_one_pool_give_each_ones_own_bytes(tmp_path: Path
     run_experiments(part, workers=2, resume=True)
     for k in specs:
         assert _outputs(tmp_path / "resumed" / k) == alone[k]
+
+
+class _PlainBackend:
+    """A backend with only ``run`` (no jobs): tasks in this process, in order."""
+
+    def __init__(self) -> None:
+        self.calls: list[int] = []
+
+    def run(self, fn, tasks, on_result, on_progress, interrupts) -> None:
+        self.calls.append(len(tasks))
+        for t in tasks:
+            on_result(fn(*t, on_progress=on_progress))
+
+
+def test_a_backend_without_jobs_gets_the_measurements_first(tmp_path: Path) -> None:
+    from plume_pilot.experiment.runner import forget_measurements
+
+    text = SMALL.replace(", y_half_width_m: 1.5", "").replace("time_limit_s: 60.0", "time_limit_s: 10.0")
+    f = _write(tmp_path, text)
+    forget_measurements()
+    want = _outputs(_run(f, tmp_path / "here", workers=1))
+    forget_measurements()
+    b = _PlainBackend()
+    assert _outputs(_run(f, tmp_path / "plain", backend=b)) == want
+    assert b.calls == [2, 4]  # two worlds measured, then the four batches
