@@ -21,50 +21,107 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 
+from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads them here
+    ALPHA,
+    AT_DECIDE,
+    AT_OBSERVE,
+    AT_PUFFS,
+    C_CENTRED,
+    C_ENTRY,
+    C_EXPANDING,
+    C_HAS_PREV,
+    C_MIN_HITS,
+    C_N_EXACT,
+    C_N_STEPS,
+    C_NEXT_RELEASE,
+    C_ORDER_N,
+    C_ORDER_PE,
+    C_PAPER,
+    C_PE,
+    C_POS,
+    C_PS,
+    C_STEP,
+    CAST_START,
+    CASTS,
+    CONC,
+    CYCLES,
+    DETECTIONS,
+    DONE,
+    DONE_F,
+    DRAWS,
+    END_STEP,
+    EXACT,
+    F_CYCLES,
+    F_DETECTIONS,
+    F_SEARCH_T,
+    F_TURNS,
+    IN_PUFF,
+    K_AH,
+    K_AZ,
+    K_BAND,
+    K_BH,
+    K_BZ,
+    K_COARSE,
+    K_DT,
+    K_DZ,
+    K_FLOOR,
+    K_MASS,
+    K_MEANDER_A,
+    K_MEANDER_P,
+    K_NORM,
+    K_PERIOD,
+    K_RETIRE_EVERY,
+    K_RMS,
+    K_THR,
+    K_U,
+    L_NEXT_RETIRE,
+    L_PUFF_T,
+    L_T_PREV,
+    LEG_INDEX,
+    LEG_LEN,
+    LEG_START,
+    LEGS,
+    N_CST,
+    N_FS,
+    N_IS,
+    P_CAST,
+    P_COUNTER,
+    P_GS,
+    P_HI,
+    P_LO,
+    P_MIN_WIND,
+    P_RES,
+    P_STRATEGY,
+    PHASE,
+    PREV_DET,
+    RETIRE,
+    ROOM,
+    RUN,
+    S_COUNTER,
+    S_CROSSING,
+    S_UPWIND,
+    SEARCH_T,
+    SIDE,
+    START_STEP,
+    STARTED,
+    SURGE_END,
+    T_C,
+    T_ONSET,
+    TURNS,
+    TX,
+    WX,
+    WY,
+    YX,
+    X,
+    Y,
+)
+from plume_pilot.experiment._readings_kernel import _readings
 from plume_pilot.experiment._stream_kernel import stream_step, uniform
 
 _jit = numba.njit(cache=True, nogil=True)
 
-# Status of a call: where it stopped.
-DONE = 0
-RETIRE = 1
-EXACT = 2
-DRAWS = 3
-ROOM = 4
-# Where a call starts a step: observe (wind, readings), decide and move, step the puffs.
-AT_OBSERVE = 0
-AT_DECIDE = 1
-AT_PUFFS = 2
-
-# Float state rows (fs) of the fliers.
-T_ONSET, T_C, SURGE_END, ALPHA, SIDE, LEG_START, LEG_LEN, CAST_START = 0, 1, 2, 3, 4, 5, 6, 7
-CYCLES, TURNS, SEARCH_T, X, Y, WX, WY, CONC = 8, 9, 10, 11, 12, 13, 14, 15
-F_CYCLES, F_TURNS, F_SEARCH_T, TX, YX = 16, 17, 18, 19, 20
-N_FS = 21
-# Int state rows (ist).
-PHASE, IN_PUFF, LEG_INDEX, DETECTIONS, CASTS, LEGS, STARTED, START_STEP = 0, 1, 2, 3, 4, 5, 6, 7
-END_STEP, DONE_F, RUN, PREV_DET, F_DETECTIONS = 8, 9, 10, 11, 12
-N_IS = 13
-# Navigator parameter columns (per pass).
-P_STRATEGY, P_GS, P_LO, P_HI, P_COUNTER, P_CAST, P_RES, P_MIN_WIND = 0, 1, 2, 3, 4, 5, 6, 7
-# Strategies and cast variants as codes.
-S_CROSSING, S_COUNTER, S_UPWIND = 0, 1, 2
-C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
-# Constants vector (cst).
-K_DT, K_THR, K_BAND, K_MASS, K_NORM, K_AH, K_AZ, K_BH, K_BZ = range(9)
-K_DZ, K_PERIOD, K_U, K_MEANDER_A, K_MEANDER_P, K_RMS, K_FLOOR, K_RETIRE_EVERY = range(9, 17)
-K_COARSE = 17
-N_CST = 18
-# Loop state vector (lst, float64) and counters (lc, int64).
-L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
-C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)
-C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
-
 _EPS_S = 1e-9
-# Relative margin for the rounding of a coarse sum (a few ulps per term; far below the band).
-_SAFE = 1e-12
 
 
 @_jit
@@ -243,143 +300,6 @@ def run(
         if t_next + 1e-9 >= lst[L_NEXT_RETIRE]:
             lst[L_NEXT_RETIRE] = t_next + cst[K_RETIRE_EVERY]
             return RETIRE
-
-
-@_jit
-def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
-    """Windowed Eq. (1) at every flier still flying (NaN at the others), as
-    ``PuffField.concentration_points``; fliers whose value is within the band of the
-    threshold are listed in ``exact_idx`` (their count is returned)."""
-    m_all = fs.shape[1]
-    n_f = pxy.shape[0]
-    ps, pe = lc[C_PS], lc[C_PE]
-    n_p = pe - ps
-    thr = cst[K_THR]
-    if n_p == 0:
-        for i in range(m_all):
-            fs[CONC, i] = np.nan if ist[DONE_F, i] else 0.0
-        return 0
-    tp = lst[L_PUFF_T]
-    amp = np.empty(n_p)
-    ih = np.empty(n_p)
-    zt = np.empty(n_p)
-    rc = np.empty(n_p)
-    rq = np.empty(n_p)
-    floor = cst[K_FLOOR] / n_p
-    coarse = cst[K_COARSE] / n_p
-    dz2 = cst[K_DZ] * cst[K_DZ]
-    bh, bz = cst[K_BH], cst[K_BZ]
-    for j in range(n_p):
-        age = max(tp - rel_t[ps + j], 1e-9)
-        # x ** 1.0 is x exactly: the pow call is skipped for the default exponents.
-        sh = cst[K_AH] * (age if bh == 1.0 else age**bh)
-        sz = cst[K_AZ] * (age if bz == 1.0 else age**bz)
-        amp[j] = cst[K_MASS] / (cst[K_NORM] * sh * sh * sz)
-        ih[j] = 0.5 / (sh * sh)
-        zt[j] = dz2 * (0.5 / (sz * sz))
-        lg = math.log(amp[j] / floor)
-        rc[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
-        lg = math.log(amp[j] / coarse)
-        rq[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
-    # Puffs of each field ordered by x (absolute indices): the last order, less the retired,
-    # the released first (they are at the source, upwind of the rest), insertion-sorted
-    # (the puffs barely move between steps).
-    tmp = np.empty(n_p, dtype=np.int64)
-    o_n, o_pe = lc[C_ORDER_N], lc[C_ORDER_PE]
-    for f in range(n_f):
-        cnt = 0
-        if o_n == 0:
-            for a in range(ps, pe):
-                tmp[cnt] = a
-                cnt += 1
-        else:
-            for a in range(o_pe, pe):
-                tmp[cnt] = a
-                cnt += 1
-            for a in range(o_n):
-                v = order[f, a]
-                if v >= ps:
-                    tmp[cnt] = v
-                    cnt += 1
-        for a in range(1, n_p):
-            v = tmp[a]
-            xv = pxy[f, v, 0]
-            b = a - 1
-            while b >= 0 and pxy[f, tmp[b], 0] > xv:
-                tmp[b + 1] = tmp[b]
-                b -= 1
-            tmp[b + 1] = v
-        for a in range(n_p):
-            order[f, a] = tmp[a]
-    lc[C_ORDER_N] = n_p
-    lc[C_ORDER_PE] = pe
-    hi_env = np.empty((n_f, n_p))
-    lo_env = np.empty((n_f, n_p))
-    _envelopes(pxy, order, rc, ps, hi_env, lo_env)
-    hi_q = np.empty((n_f, n_p))
-    lo_q = np.empty((n_f, n_p))
-    _envelopes(pxy, order, rq, ps, hi_q, lo_q)
-    n_exact = 0
-    band = cst[K_BAND] * thr
-    # A reading decides a detection only by its side of the threshold, and only outside the
-    # band; the coarse sum (terms above ``coarse`` each) is below the reading by less than
-    # P * coarse = 1e-3 C*, so it decides alone unless it lies within that of C*.
-    sure_above = (thr + band) * (1 + _SAFE)
-    sure_below = (thr - band) * (1 - _SAFE) - cst[K_COARSE]
-    for i in range(m_all):
-        if ist[DONE_F, i]:
-            fs[CONC, i] = np.nan
-            continue
-        f = field_of[i]
-        qx = fs[X, i]
-        qy = fs[Y, i]
-        c = _window_sum(pxy, order, amp, ih, zt, rq, ps, hi_q[f], lo_q[f], f, qx, qy)
-        if c >= sure_above or c < sure_below:
-            fs[CONC, i] = c
-            continue
-        c = _window_sum(pxy, order, amp, ih, zt, rc, ps, hi_env[f], lo_env[f], f, qx, qy)
-        fs[CONC, i] = c
-        if abs(c - thr) <= band:
-            exact_idx[n_exact] = i
-            n_exact += 1
-    return n_exact
-
-
-@_jit
-def _envelopes(pxy, order, rc, ps, hi_env, lo_env):
-    """Per field, over the puffs in x order: the running max of x + rc and the running min
-    from the right of x - rc (monotone, so a point's window is two binary searches)."""
-    n_f, n_p = hi_env.shape
-    for f in range(n_f):
-        mx = -np.inf
-        for a in range(n_p):
-            j = order[f, a]
-            mx = max(mx, pxy[f, j, 0] + rc[j - ps])
-            hi_env[f, a] = mx
-        mn = np.inf
-        for a in range(n_p - 1, -1, -1):
-            j = order[f, a]
-            mn = min(mn, pxy[f, j, 0] - rc[j - ps])
-            lo_env[f, a] = mn
-
-
-@_jit
-def _window_sum(pxy, order, amp, ih, zt, rc, ps, hi_env, lo_env, f, qx, qy):
-    """Eq. (1) at (qx, qy) of field ``f`` over the puffs within ``rc`` of it, in x order."""
-    lo = np.searchsorted(hi_env, qx, side="left")
-    hi = np.searchsorted(lo_env, qx, side="right")
-    c = 0.0
-    for w in range(lo, hi):
-        j = order[f, w]
-        r = rc[j - ps]
-        if r < 0:
-            continue
-        dx = qx - pxy[f, j, 0]
-        dy = qy - pxy[f, j, 1]
-        r2 = dx * dx + dy * dy
-        if r2 <= r * r:
-            c += amp[j - ps] * math.exp(-(r2 * ih[j - ps] + zt[j - ps]))
-    return c
 
 
 @_jit

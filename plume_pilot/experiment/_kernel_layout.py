@@ -1,0 +1,38 @@
+"""The layout of the compiled batch loop's state (``_fused_kernel``, ``_readings_kernel``):
+row indices of the fliers' float and int state, the constants and loop-state vectors, the
+status codes of a call."""
+
+# Status of a call: where it stopped.
+DONE = 0
+RETIRE = 1
+EXACT = 2
+DRAWS = 3
+ROOM = 4
+# Where a call starts a step: observe (wind, readings), decide and move, step the puffs.
+AT_OBSERVE = 0
+AT_DECIDE = 1
+AT_PUFFS = 2
+
+# Float state rows (fs) of the fliers.
+T_ONSET, T_C, SURGE_END, ALPHA, SIDE, LEG_START, LEG_LEN, CAST_START = 0, 1, 2, 3, 4, 5, 6, 7
+CYCLES, TURNS, SEARCH_T, X, Y, WX, WY, CONC = 8, 9, 10, 11, 12, 13, 14, 15
+F_CYCLES, F_TURNS, F_SEARCH_T, TX, YX = 16, 17, 18, 19, 20
+N_FS = 21
+# Int state rows (ist).
+PHASE, IN_PUFF, LEG_INDEX, DETECTIONS, CASTS, LEGS, STARTED, START_STEP = 0, 1, 2, 3, 4, 5, 6, 7
+END_STEP, DONE_F, RUN, PREV_DET, F_DETECTIONS = 8, 9, 10, 11, 12
+N_IS = 13
+# Navigator parameter columns (per pass).
+P_STRATEGY, P_GS, P_LO, P_HI, P_COUNTER, P_CAST, P_RES, P_MIN_WIND = 0, 1, 2, 3, 4, 5, 6, 7
+# Strategies and cast variants as codes.
+S_CROSSING, S_COUNTER, S_UPWIND = 0, 1, 2
+C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
+# Constants vector (cst).
+K_DT, K_THR, K_BAND, K_MASS, K_NORM, K_AH, K_AZ, K_BH, K_BZ = range(9)
+K_DZ, K_PERIOD, K_U, K_MEANDER_A, K_MEANDER_P, K_RMS, K_FLOOR, K_RETIRE_EVERY = range(9, 17)
+K_COARSE = 17
+N_CST = 18
+# Loop state vector (lst, float64) and counters (lc, int64).
+L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
+C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)
+C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
