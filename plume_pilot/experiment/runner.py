@@ -3,10 +3,13 @@ processes or on a Dask cluster, with progress, into the results store
 (``plume_pilot.experiment.store``); the Fig. 2 snapshot.
 
 Reproducibility: field ``f`` of group ``g`` draws everything (wind/plume, start positions,
-flier seeds) from ``SeedSequence(seed, spawn_key=(g, f))``, and no draw depends on which
-other fields share its batch or process, so results are bit-identical for any ``workers``
-and any batching. Batches (fixed slices of a group's fields) are stored as they finish;
-``resume`` runs only the missing batches and rebuilds the outputs.
+flier seeds) from ``SeedSequence(seed, spawn_key=(g, f))``, and a batch's rows depend only on
+the seed and its fields, never on the process, backend or order that ran it, so results are
+bit-identical for any ``workers`` and backend. The batching (``fields_per_batch``) is part
+of the experiment: the puffs retire on a bound taken over the batch's fields
+(``sim.retire``), so over long flights another batching can retire a puff at another step,
+and the puffs' wind draws then shift. Batches (fixed slices of a group's fields) are
+stored as they finish; ``resume`` runs only the missing batches and rebuilds the outputs.
 """
 
 from __future__ import annotations
