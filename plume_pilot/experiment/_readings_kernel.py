@@ -62,6 +62,8 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
     coarse = cst[K_COARSE] / n_p
     dz2 = cst[K_DZ] * cst[K_DZ]
     bh, bz = cst[K_BH], cst[K_BZ]
+    # log(amp / coarse) = log(amp / floor) - gap: one log per puff.
+    gap = math.log(coarse / floor)
     for j in range(n_p):
         age = max(tp - rel_t[ps + j], 1e-9)
         # x ** 1.0 is x exactly: the pow call is skipped for the default exponents.
@@ -69,11 +71,12 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
         sz = cst[K_AZ] * (age if bz == 1.0 else age**bz)
         amp[j] = cst[K_MASS] / (cst[K_NORM] * sh * sh * sz)
         ih[j] = 0.5 / (sh * sh)
-        zt[j] = dz2 * (0.5 / (sz * sz))
+        zt[j] = 0.0 if dz2 == 0.0 else dz2 * (0.5 / (sz * sz))
         lg = math.log(amp[j] / floor)
-        rc[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
-        lg = math.log(amp[j] / coarse)
-        rq[j] = math.sqrt(lg / ih[j]) if lg > 0 else -np.inf
+        two_s2 = 2.0 * (sh * sh)
+        rc[j] = math.sqrt(lg * two_s2) if lg > 0 else -np.inf
+        lg -= gap
+        rq[j] = math.sqrt(lg * two_s2) if lg > 0 else -np.inf
     # Puffs of each field ordered by x (absolute indices): the last order, less the retired,
     # the released first (they are at the source, upwind of the rest), insertion-sorted
     # (the puffs barely move between steps).
@@ -108,17 +111,16 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
     lc[C_ORDER_PE] = pe
     hi_env = np.empty((n_f, n_p))
     lo_env = np.empty((n_f, n_p))
-    _envelopes(pxy, order, rc, ps, hi_env, lo_env)
     hi_q = np.empty((n_f, n_p))
     lo_q = np.empty((n_f, n_p))
-    _envelopes(pxy, order, rq, ps, hi_q, lo_q)
+    _envelopes(pxy, order, rc, rq, ps, hi_env, lo_env, hi_q, lo_q)
     n_exact = 0
     band = cst[K_BAND] * thr
     # A reading decides a detection only by its side of the threshold, and only outside the
     # band; the coarse sum (terms above ``coarse`` each) is below the reading by less than
     # P * coarse = 1e-3 C*, so it decides alone unless it lies within that of C*.
     sure_above = (thr + band) * (1 + _SAFE)
-    sure_below = (thr - band) * (1 - _SAFE) - cst[K_COARSE]
+    sure_below = (thr - band) * (1 - _SAFE) - cst[K_COARSE] * (1 + 1e-9)
     for i in range(m_all):
         if ist[DONE_F, i]:
             fs[CONC, i] = np.nan
@@ -139,21 +141,30 @@ def _readings(fs, ist, field_of, cst, lst, lc, pxy, rel_t, exact_idx, order):
 
 
 @_jit
-def _envelopes(pxy, order, rc, ps, hi_env, lo_env):
-    """Per field, over the puffs in x order: the running max of x + rc and the running min
-    from the right of x - rc (monotone, so a point's window is two binary searches)."""
+def _envelopes(pxy, order, rc, rq, ps, hi_env, lo_env, hi_q, lo_q):
+    """Per field, over the puffs in x order: the running max of x + r and the running min
+    from the right of x - r (monotone, so a point's window is two binary searches), for the
+    fine radii ``rc`` and the coarse ``rq``."""
     n_f, n_p = hi_env.shape
     for f in range(n_f):
         mx = -np.inf
+        mq = -np.inf
         for a in range(n_p):
             j = order[f, a]
-            mx = max(mx, pxy[f, j, 0] + rc[j - ps])
+            x = pxy[f, j, 0]
+            mx = max(mx, x + rc[j - ps])
             hi_env[f, a] = mx
-        mn = np.inf
+            mq = max(mq, x + rq[j - ps])
+            hi_q[f, a] = mq
+        mx = np.inf
+        mq = np.inf
         for a in range(n_p - 1, -1, -1):
             j = order[f, a]
-            mn = min(mn, pxy[f, j, 0] - rc[j - ps])
-            lo_env[f, a] = mn
+            x = pxy[f, j, 0]
+            mx = min(mx, x - rc[j - ps])
+            lo_env[f, a] = mx
+            mq = min(mq, x - rq[j - ps])
+            lo_q[f, a] = mq
 
 
 @_jit
