@@ -181,6 +181,8 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             c.dense_exponents,
             c.scaled_row_sums,
             c.retire_bound,
+            c.normal_fill,
+            c.retire_count,
         )
         # Load the retirement bound now too: a PuffField first needs it only once its oldest
         # puffs fade (a minute in), and loading it then would stall the process that long.
@@ -198,7 +200,49 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
             0.0,
             0.0,
         )
+        c.normal_fill(np.random.default_rng(0), 1.0, np.empty(1))
+        c.retire_count(np.zeros((1, 2)), np.zeros(2), 1.0, np.ones(10), np.linspace(-1.0, 1.0, 3), 1, 1e-12)
     return _jitted
+
+
+def retire_count(
+    x: np.ndarray,
+    release_t_s: np.ndarray,
+    t_s: float,
+    coef: np.ndarray,
+    edges: np.ndarray,
+    limit: int,
+    band: float,
+) -> tuple[int, bool]:
+    """The retirement count of ``sim.retire`` compiled, from the puffs' x (F, P) and release
+    times: (n, settled). Not settled: a decision at puff ``n`` lay within ``band`` of its
+    margin, where the scalar functions might not give numpy's answer; numpy decides from
+    there (every earlier decision was clear of its margin, so numpy's too)."""
+    n, settled = _compiled()[7](
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(release_t_s, dtype=np.float64),
+        float(t_s),
+        coef,
+        edges,
+        int(limit),
+        float(band),
+    )
+    return int(n), bool(settled)
+
+
+_COMPILED_DRAWS_MIN = 4096
+
+
+def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None:
+    """``out[:] = rng.normal(0.0, scale, out.size)`` (``out`` contiguous float64, 1-D), the
+    same numbers and the same generator state after, compiled where this process has loaded
+    the kernels (numba's ziggurat is numpy's: ~3x faster without numpy's per-call overhead),
+    else numpy's own call."""
+    # Passing a Generator to compiled code costs ~20 us a call: numpy is faster below this.
+    if _backend == "compiled" and _jitted and out.size >= _COMPILED_DRAWS_MIN:
+        _jitted[6](rng, float(scale), out)
+    else:
+        out[:] = rng.normal(0.0, scale, out.size)
 
 
 def grid_concentration_add(

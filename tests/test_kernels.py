@@ -159,3 +159,61 @@ def test_whole_flights_identical_from_both_backends(sweep: dict, backend: None) 
     # Rows hold positions (crossing y, lengths, times) and detection counts: equal, not close.
     # repr: NaN (a flight that never crossed) is not == itself, but its repr is.
     assert repr(res["numpy"]) == repr(res["compiled"])
+
+
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.Philox, np.random.MT19937])
+def test_compiled_normals_are_numpys_draw_for_draw(bit_generator: type, backend: None) -> None:
+    """``kernels.normal_fill`` (numba's ziggurat) gives ``Generator.normal``'s numbers and
+    leaves the generator where numpy leaves it, in chunks of any size, interleaved with
+    numpy's own draws; millions of draws reach the ziggurat's rare tail and wedge paths."""
+    from sim import _compiled as compiled
+
+    kernels.set_backend("compiled")
+    kernels.warm_up()
+    for seed in range(3):
+        ref = np.random.Generator(bit_generator(seed))
+        fast = np.random.Generator(bit_generator(seed))
+        for n in (1, 7, 4096, 1_000_003, 3):
+            want = ref.normal(0.0, 0.17, n)
+            got = np.empty(n)
+            compiled.normal_fill(fast, 0.17, got)  # the kernel itself, whatever the size
+            assert np.array_equal(want.view(np.int64), got.view(np.int64))
+            # numpy's next draws follow on from the same state.
+            assert ref.standard_normal() == fast.standard_normal()
+        assert np.array_equal(ref.bit_generator.random_raw(8), fast.bit_generator.random_raw(8))
+    tail = np.empty(2_000_000)
+    kernels.normal_fill(np.random.default_rng(5), 1.0, tail)
+    assert np.array_equal(tail, np.random.default_rng(5).normal(0.0, 1.0, tail.size))
+    assert np.abs(tail).max() > 3.6541528853610088  # the ziggurat's tail was drawn from
+
+
+def test_numpy_backend_normals_are_numpys(backend: None) -> None:
+    kernels.set_backend("numpy")
+    got = np.empty(1000)
+    kernels.normal_fill(np.random.default_rng(2), 0.3, got)
+    assert np.array_equal(got, np.random.default_rng(2).normal(0.0, 0.3, 1000))
+
+
+@pytest.mark.parametrize(
+    "wind",
+    [WindParams(gust_amplitude=0.5), WindParams(turbulence_intensity=0.3, meander_amplitude_m_s=0.2)],
+)
+def test_compiled_retirement_count_is_numpys(wind: WindParams, backend: None) -> None:
+    """``kernels.retire_count`` (the whole count compiled) retires exactly the puffs numpy's
+    count does, at every check of a long run (puffs retire about once a second)."""
+    kernels.set_backend("compiled")
+    kernels.warm_up()
+    pf = _field(wind, 4, 150.0, seed=11)
+    pf._next_retire_s = np.inf  # retired here, by the count under test
+    counts = []
+    for k in range(1200):
+        pf.step(0.05)
+        if k % 5:
+            continue
+        kernels.set_backend("numpy")
+        want = pf.n_retirable()
+        kernels.set_backend("compiled")
+        assert pf.n_retirable() == want
+        pf._drop_oldest(want)
+        counts.append(want)
+    assert max(counts) >= 1 and min(counts) == 0  # both outcomes were tested

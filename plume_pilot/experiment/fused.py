@@ -23,6 +23,7 @@ the reference path.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -37,6 +38,7 @@ from sim.wind import FluctuationModel
 
 # Wind draws asked of each field's generator at a time (per field), and puff room to start.
 _DRAW_BLOCK = 1 << 16
+_FIRST_DRAWS = 1 << 13
 _PUFF_ROOM = 256
 _PROGRESS_EVERY = 200
 
@@ -148,7 +150,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     pp = puffs.params
     wp = wind.params
     rms = wp.fluctuation_rms_m_s
-    cst = np.zeros(17)
+    cst = np.zeros(fk.N_CST)
     cst[fk.K_DT] = dt
     cst[fk.K_THR] = puffs.threshold
     cst[fk.K_BAND] = plume_mod._EXACT_BAND
@@ -165,6 +167,8 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     cst[fk.K_MEANDER_P] = wp.meander_period_s
     cst[fk.K_RMS] = rms
     cst[fk.K_FLOOR] = puffs.threshold * (1e-3 * plume_mod._EXACT_BAND)
+    # The coarse pass's cut-off (all its omitted terms together: 1e-3 C*, _fused_kernel).
+    cst[fk.K_COARSE] = puffs.threshold * 1e-3
     cst[fk.K_RETIRE_EVERY] = plume_mod._RETIRE_EVERY_S
 
     lst = np.zeros(3)
@@ -187,7 +191,11 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
 
     n_per = k_half // n_f
     if rms > 0:
-        draws = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
+        # Each field's next draws, refilled in place (no new arrays to fault in); small at
+        # first, so a short run does not draw a whole block it never uses.
+        draws = np.empty((n_f, _FIRST_DRAWS))
+        for f, rng in enumerate(wind.rngs):
+            kernels.normal_fill(rng, rms, draws[f])
     else:
         draws = np.zeros((n_f, 2 * n_per + 2))
 
@@ -196,7 +204,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     onset_slot[track] = np.arange(track.size)
     traj_slot = np.arange(m_all) if mode == 0 else onset_slot
     kept = np.arange(m_all) if mode == 0 else track
-    traj = np.empty((n_steps + 1, kept.size, 2))
+    traj = _traj_buffer(n_steps + 1, kept.size) if mode == 0 else np.empty((n_steps + 1, kept.size, 2))
     traj[0, :, 0] = fs[fk.X, kept]
     traj[0, :, 1] = fs[fk.Y, kept]
     if stream is None:
@@ -262,9 +270,21 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
                 xy = np.array([fs[fk.X, i], fs[fk.Y, i]])
                 fs[fk.CONC, i] = reference_concentration(puffs, int(field_of[i]), xy, 0.0)
         elif status == fk.DRAWS:
+            # The unused draws to the front, then the generators' next ones behind them: the
+            # same numbers in the same order (a Generator's normals do not depend on how
+            # many are asked at a time). The buffer doubles up to its block, or when one
+            # step needs more than it holds (it asked again with nothing used).
             pos = int(lc[fk.C_POS])
-            fresh = np.stack([rng.normal(0.0, rms, size=_DRAW_BLOCK) for rng in wind.rngs])
-            draws = np.concatenate([draws[:, pos:], fresh], axis=1)
+            d_cap = draws.shape[1]
+            left = d_cap - pos
+            if d_cap < _DRAW_BLOCK or pos == 0:
+                grown = np.empty((n_f, 2 * d_cap))
+                grown[:, :left] = draws[:, pos:]
+                draws = grown
+            else:
+                draws[:, :left] = draws[:, pos:].copy()
+            for f, rng in enumerate(wind.rngs):
+                kernels.normal_fill(rng, rms, draws[f, left:])
             lc[fk.C_POS] = 0
         elif status == fk.ROOM:
             ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
@@ -310,6 +330,24 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
             }
         )
     return {"passes": out, "fs": fs, "ist": ist}
+
+
+# This thread's trajectory buffer, kept from batch to batch: a batch's trajectories (~190 MB
+# in the paper's) are written once, and a fresh array each time cost a quarter of a batch in
+# the kernel's zeroing of new pages. At most TRAJECTORY_BUDGET_BYTES (batch.py): a bigger
+# batch streams its metrics instead.
+_TRAJ = threading.local()
+
+
+def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
+    """An uninitialised (n_rows, n_cols, 2) float64 array, valid until this thread's next
+    call (a batch's rows are made from it before the next batch starts)."""
+    need = n_rows * n_cols * 2
+    buf = getattr(_TRAJ, "buf", None)
+    if buf is None or buf.size < need:
+        _TRAJ.buf = None  # the old one is freed before the new one is faulted in
+        buf = _TRAJ.buf = np.empty(need)
+    return buf[:need].reshape(n_rows, n_cols, 2)
 
 
 def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
