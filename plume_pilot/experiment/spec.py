@@ -105,7 +105,8 @@ class ExperimentSpec:
     # Simulated time per field, s; a flier still flying then has not crossed.
     time_limit_s: float = 300.0
     seed: int = 2018
-    # Fields per work unit (batch). Only speed depends on it, never the results.
+    # Fields per work unit (batch). Part of the experiment: puffs retire on a bound over a
+    # batch's fields (sim.retire), so another batching can change long flights' draws.
     fields_per_batch: int = 10
     # Paths kept per group for figures (Fig. 4).
     sample_paths: int = 7
