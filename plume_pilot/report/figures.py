@@ -243,7 +243,10 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
     allv = flights["lateral_deviation"][col & flights["started"] & np.isfinite(flights["lateral_deviation"])]
     if allv.size == 0:
         return
-    bins = np.linspace(0, np.percentile(allv, 99), 31)
+    top = float(np.percentile(allv, 99))
+    if not top > 0:
+        return  # every deviation 0: no distribution to draw
+    bins = np.linspace(0, top, 31)
     fig = Figure(figsize=(8.2, 4.5))
     ax = fig.subplots()
     rows, stats = [], []
@@ -251,8 +254,8 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
         ti = value(e, TI_KEY)
         v = flights["lateral_deviation"][(flights["group"] == e["group"]) & col & flights["started"]]
         v = v[np.isfinite(v)]
-        if v.size == 0:
-            continue
+        if v.size == 0 or not np.any((v >= bins[0]) & (v <= bins[-1])):
+            continue  # a density of no values in range is 0/0
         dens, edges = np.histogram(v, bins=bins, density=True)
         ax.plot(0.5 * (edges[1:] + edges[:-1]), dens, label=f"TI = {ti:g}")
         rows += [[ti, a, b, d] for a, b, d in zip(edges[:-1], edges[1:], dens, strict=True)]
