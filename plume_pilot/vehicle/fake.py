@@ -54,6 +54,7 @@ class FakeVehicle(Vehicle):
         dt_s: float = 0.05,
         start_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         velocity_tau_s: float = 0.3,
+        max_accel_m_s2: float | None = None,
         max_speed_m_s: float = 5.0,
         climb_speed_m_s: float = 1.0,
         battery_start_pct: float = 100.0,
@@ -73,6 +74,11 @@ class FakeVehicle(Vehicle):
         self.mode = Mode.HOLD
         self.streaming = False
         self.tau = velocity_tau_s
+        # None: no limit (the default, as the campaign's ideal vehicle flies); a value clips
+        # the velocity change per step as the SITL's kinematics do (sim.sitl.kinematics).
+        if max_accel_m_s2 is not None and not max_accel_m_s2 > 0:
+            raise ValueError(f"max_accel_m_s2: must be > 0, got {max_accel_m_s2}")
+        self.max_accel = max_accel_m_s2
         self.max_speed = max_speed_m_s
         self.climb = climb_speed_m_s
         self.battery = battery_start_pct
@@ -154,8 +160,13 @@ class FakeVehicle(Vehicle):
         else:
             target = [0.0, 0.0, 0.0]
         a = min(1.0, dt / self.tau)
+        dv = [a * (target[i] - self.vel[i]) for i in range(3)]
+        if self.max_accel is not None:
+            n = math.sqrt(dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2])
+            if n > self.max_accel * dt:
+                dv = [x * self.max_accel * dt / n for x in dv]
         for i in range(3):
-            self.vel[i] += a * (target[i] - self.vel[i])
+            self.vel[i] += dv[i]
             self.pos[i] += self.vel[i] * dt
         landing = self.mode in (Mode.LAND, Mode.RTL) and self.armed and target[2] > 0
         if self.pos[2] >= 0.0 or (landing and self.pos[2] > -0.1):
