@@ -278,3 +278,107 @@ def test_a_lost_exit_far_enough_upwind_counts_as_upwind():
     assert run(2.0).last_exit_upwind and run(2.0).exits == 1
     assert not run(None).last_exit_upwind and run(None).exits == 0
     assert not run(2.5).last_exit_upwind  # it was only 2.2 m upwind of the newest detection
+
+
+def _declare(rule, w=(-1.0, 0.0)):
+    """Scripted passes (wind to the south: upwind is north), each with detections up to 10 m
+    north and then upwind into clean air, until arrival is declared; the time after it."""
+    t = 0.0
+    for _ in range(rule.cfg.min_reentries + 1):
+        for k in range(6):
+            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
+            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
+            t += 1.0
+        n = 10.0
+        while rule.phase is ArrivalPhase.TRACK:
+            n += 0.5
+            rule.step(t, (n, 0.0), (1.0, 0.0), w)
+            t += 0.1
+            assert n < 20
+    return t
+
+
+def test_confirming_pass_goes_through_the_estimate_and_upwind_of_it_then_back():
+    # Declared with the vehicle 3.5 m upwind of the edge: the pass flies back to the
+    # estimate, then confirm_pass_m upwind of it, then to the estimate to end there.
+    cfg = Arrival(odour_level=1.0, max_upwind_of_last_detection_m=3.5, edge_offset_m=0.5, confirm_pass_m=2.0)
+    rule = ArrivalRule(cfg)
+    t = _declare(rule)
+    assert rule.phase is ArrivalPhase.PASS and rule.declared.north_m == pytest.approx(10.5)
+    w, pos, path = (-1.0, 0.0), [13.5, 0.0], []
+    while not rule.arrived:
+        vn, ve = rule.step(t, tuple(pos), (0.0, 0.0), w)
+        pos[0] += vn * 0.1
+        pos[1] += ve * 0.1
+        path.append((rule.phase, pos[0]))
+        t += 0.1
+        assert t < 500
+    # Down to the estimate, up to 2 m beyond it, back: never beyond the leash from the edge.
+    pass_north = [n for ph, n in path if ph is ArrivalPhase.PASS]
+    assert min(pass_north) <= 10.5 + cfg.goto_tolerance_m
+    assert max(n for ph, n in path if ph is ArrivalPhase.PASS and path.index((ph, n)) > 0) >= 12.5 - 0.35
+    assert max(n for _, n in path) <= 10.0 + 3.5 + 1e-9
+    assert abs(pos[0] - 10.5) <= cfg.goto_tolerance_m + 0.05
+    assert rule.declared.north_m == pytest.approx(10.5)  # nothing on the pass: unchanged
+
+
+def test_odour_on_the_pass_moves_the_estimate_and_the_pass_on_upwind():
+    cfg = Arrival(odour_level=1.0, max_upwind_of_last_detection_m=3.5, edge_offset_m=0.5, confirm_pass_m=2.0)
+    rule = ArrivalRule(cfg)
+    t = _declare(rule)
+    w = (-1.0, 0.0)
+    rule.step(t, (10.5, 0.0), (0.0, 0.0), w)  # at the estimate: on to the pass's end
+    rule.on_detection(t, (9.6, 0.0), 5.0)  # downwind of the edge: nothing moves
+    assert rule.declared.north_m == pytest.approx(10.5)
+    rule.on_detection(t, (11.6, 0.1), 5.0)  # 1.6 m upwind of the edge
+    assert rule.phase is ArrivalPhase.PASS
+    assert rule.declared.north_m == pytest.approx(12.1) and rule.declared.east_m == pytest.approx(0.1)
+    # The pass now ends 2 m upwind of the new estimate, on its crosswind line.
+    (vn, ve) = rule.step(t + 0.1, (12.0, 0.1), (0.0, 0.0), w)
+    assert vn > 0 and abs(ve) < 1e-9
+    assert rule._target == pytest.approx((14.1, 0.1))
+
+
+def test_confirming_pass_never_goes_beyond_the_leash():
+    cfg = Arrival(odour_level=1.0, max_upwind_of_last_detection_m=3.5, edge_offset_m=0.5, confirm_pass_m=10.0)
+    rule = ArrivalRule(cfg)
+    t = _declare(rule)
+    rule.step(t, (10.5, 0.0), (0.0, 0.0), (-1.0, 0.0))  # at the estimate: the pass's end next
+    assert rule._target == pytest.approx((13.5, 0.0))  # edge 10 + leash 3.5
+
+
+def test_confirming_pass_flown_crosses_the_source_line_and_lands_at_the_estimate():
+    # The lagged fake vehicle (0.3 s) in the scripted plume: declared, then a pass upwind of
+    # the estimate before landing at it.
+    out, v, r, events, samples = fly(mission(confirm_pass_m=1.5, edge_offset_m=0.3), Plume(seed=0))
+    assert out.outcome == "arrived", events[-6:]
+    assert any("confirming pass" in e for _, e in events)
+    est = r.source_estimate
+    t_pass = next(t for t, e in events if "confirming pass" in e)
+    after = [s for s in samples if s.t_s >= t_pass and s.phase == "SEARCH"]
+    # It flew upwind (north) of the estimate by the pass (within the goto tolerance), so
+    # across the source line, and ended (landed) at the estimate.
+    tol = r.mission.arrival.goto_tolerance_m
+    assert max(s.north_m for s in after) >= est.north_m + 1.5 - tol - 0.05
+    assert max(s.north_m for s in after) > SRC[0]
+    assert math.hypot(v.pos[0] - est.north_m, v.pos[1] - est.east_m) <= 0.5 and not v.armed
+    worst, worst_cmd = max_upwind_of_newest_detection(samples)
+    assert worst <= LEASH_M + 0.5
+
+
+def test_confirming_pass_gives_way_to_the_mission_time_limit():
+    cfg = Arrival(odour_level=1.0, max_upwind_of_last_detection_m=3.5, edge_offset_m=0.5, confirm_pass_m=2.0)
+    w = (-1.0, 0.0)
+    # Time enough: the pass is flown.
+    rule = ArrivalRule(cfg)
+    rule.deadline_s = 1000.0
+    t = _declare(rule)
+    rule.step(t, (13.5, 0.0), (0.0, 0.0), w)
+    assert rule.phase is ArrivalPhase.PASS
+    # Declared with 7 s left, 3 m from the estimate at 0.5 m/s (6 s + the 5 s margin):
+    # straight to the estimate.
+    rule = ArrivalRule(cfg)
+    t = _declare(rule)
+    rule.deadline_s = t + 7.0
+    rule.step(t, (13.5, 0.0), (0.0, 0.0), w)
+    assert rule.phase is ArrivalPhase.GOTO and rule._target == pytest.approx((10.5, 0.0))

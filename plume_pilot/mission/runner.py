@@ -300,6 +300,7 @@ class MissionRunner(VehicleControl):
         self.phase = MissionPhase.SEARCH
         tel = self.vehicle.telemetry()
         self.t_search_s = tel.t_s
+        self.arrival.deadline_s = self.t_start_s + self.mission.max_mission_time_s
         self.event("searching: waiting for odour")
         t_prev = tel.t_s
         while True:

@@ -120,11 +120,17 @@ class Arrival:
     # vehicle has flown this far upwind of the newest detection meanwhile (None: only the
     # leash's exits do). A long leash is rarely reached by the navigator's slow casts.
     upwind_exit_m: float | None = None
+    # Once arrival is declared, fly this far straight upwind of the estimate (at most
+    # max_upwind_of_last_detection_m upwind of the edge) before flying back to it: odour met
+    # on the pass moves the edge and so the estimate (None: straight to the estimate).
+    confirm_pass_m: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
         if self.upwind_exit_m is not None:
             check_positive("upwind_exit_m", self.upwind_exit_m)
+        if self.confirm_pass_m is not None:
+            check_positive("confirm_pass_m", self.confirm_pass_m)
         for n in (
             "max_upwind_of_last_detection_m",
             "return_m",

@@ -73,7 +73,7 @@ class PlumeSearch:
             vn, ve = line_hold_velocity(
                 pos, (vn, ve), self._line_anchor, s.line_hold_gain_per_s, s.line_hold_max_m_s
             )
-        if self.arrival.phase is not ArrivalPhase.GOTO:
+        if not self.arrival.declared_phase:
             self._check_plume_lost(t)
         if self.wide_casting:
             self.arrival.frame.update(t, wind)
@@ -95,6 +95,9 @@ class PlumeSearch:
         if p is ArrivalPhase.RETURN:
             how = "left the plume upwind" if a.last_exit_upwind else f"no odour for {a.cfg.lost_s:g}s"
             return f"{how} ({a.confirmations} confirmations): returning downwind"
+        if p is ArrivalPhase.PASS:
+            e = a.declared
+            return f"arrival: confirming pass upwind through the estimate N {e.north_m:.1f} E {e.east_m:.1f}"
         if p is ArrivalPhase.GOTO:
             e = a.declared
             return f"arrival: flying to the source estimate N {e.north_m:.1f} E {e.east_m:.1f}"

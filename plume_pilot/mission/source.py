@@ -13,8 +13,9 @@ The parts, each small, in vehicle time (see :class:`plume_pilot.mission.schema.A
   (or no odour for ``lost_s`` after a strong reading; an upwind exit too once the vehicle
   was ``upwind_exit_m`` upwind of the newest detection) return downwind to re-enter (and
   cast crosswind there if nothing) -> after ``min_reentries`` upwind exits in a row whose
-  re-entry did not move the edge upwind (and once a young puff was met), fly to the
-  estimate.
+  re-entry did not move the edge upwind (and once a young puff was met), optionally a
+  confirming pass straight upwind through the estimate (``confirm_pass_m``: odour met on it
+  moves the edge, and so the estimate), then fly to the estimate.
 """
 
 from __future__ import annotations
@@ -158,10 +159,15 @@ class UpwindEdge:
         return SourceEstimate(n, east, max(rms, self.cfg.min_uncertainty_m), n_reentries, e[2])
 
 
+# Time kept in hand when the confirming pass gives way to the mission's time limit, s.
+_PASS_MARGIN_S = 5.0
+
+
 class ArrivalPhase(enum.Enum):
     TRACK = "track"  # the navigator flies, leashed
     RETURN = "return"  # left the plume upwind: fly downwind of the edge to re-enter
     SEEK = "seek"  # at the return point without odour: crosswind zigzag there
+    PASS = "pass"  # arrival declared: a confirming pass upwind through the estimate
     GOTO = "goto"  # arrival declared: fly to the estimate
 
 
@@ -182,14 +188,33 @@ class ArrivalRule:
         self.declared: SourceEstimate | None = None
         self._t_phase_s = 0.0
         self._target: Vec2 | None = None
+        self._pass_legs: list[Vec2] = []  # the confirming pass's waypoints after the target
+        # Vehicle time by which the flight must end (the mission's time limit; None: none):
+        # the confirming pass gives way to the flight to the estimate before it.
+        self.deadline_s: float | None = None
         self._arrived = False
         self._t_last_s: float | None = None
         self._misses = 0  # returns in a row that met no odour
         # How far upwind of the newest detection the vehicle has been since it (m).
         self.upwind_since_detection_m = 0.0
 
+    @property
+    def declared_phase(self) -> bool:
+        """Arrival is declared (the confirming pass or the flight to the estimate)."""
+        return self.phase in (ArrivalPhase.PASS, ArrivalPhase.GOTO)
+
     def on_detection(self, t_s: float, ne_m: Vec2, reading: float) -> None:
         if self.phase is ArrivalPhase.GOTO:
+            return
+        if self.phase is ArrivalPhase.PASS:
+            # Odour on the pass upwind of the edge: the edge, the estimate and the pass's end
+            # move upwind with it (the pass goes on from there, straight upwind).
+            before = self.edge.edge()
+            self.edge.add(ne_m, reading)
+            after = self.edge.edge()
+            if self.frame.along_m(after[:2]) < self.frame.along_m(before[:2]):
+                self.declared = self.edge.estimate(self.n_reentries)
+                self._target, self._pass_legs = self._pass_end(), []
             return
         if self.phase in (ArrivalPhase.RETURN, ArrivalPhase.SEEK):
             self.n_reentries += 1
@@ -232,6 +257,11 @@ class ArrivalRule:
         ):
             self.declared = self.edge.estimate(self.n_reentries)
             self._target = (self.declared.north_m, self.declared.east_m)
+            if c.confirm_pass_m is not None and self.frame.downwind is not None:
+                # Through the estimate, then on upwind of it.
+                self._pass_legs = [self._pass_end()]
+                self._set(ArrivalPhase.PASS, t_s)
+                return
             self._set(ArrivalPhase.GOTO, t_s)
             return
         u = self.frame.downwind or (0.0, 0.0)
@@ -241,10 +271,41 @@ class ArrivalRule:
         self._target = (edge[0] + back * u[0], edge[1] + back * u[1])
         self._set(ArrivalPhase.RETURN, t_s)
 
+    def _pass_late(self, t_s: float, pos_ne_m: Vec2) -> bool:
+        """Whether the flight back to the estimate (with a margin) would end after
+        ``deadline_s``: then the pass ends now."""
+        if self.deadline_s is None:
+            return False
+        e = self.edge.estimate(self.n_reentries)
+        back_s = math.hypot(pos_ne_m[0] - e.north_m, pos_ne_m[1] - e.east_m) / self.cfg.goto_speed_m_s
+        return t_s + back_s + _PASS_MARGIN_S >= self.deadline_s
+
+    def _pass_end(self) -> Vec2:
+        """``confirm_pass_m`` upwind of the estimate on its crosswind line, never further
+        than ``max_upwind_of_last_detection_m`` upwind of the edge."""
+        c, u, e = self.cfg, self.frame.downwind, self.declared
+        beyond_edge_m = min(c.edge_offset_m + c.confirm_pass_m, c.max_upwind_of_last_detection_m)
+        n = e.north_m - (beyond_edge_m - c.edge_offset_m) * u[0]
+        east = e.east_m - (beyond_edge_m - c.edge_offset_m) * u[1]
+        return (n, east)
+
     def step(self, t_s: float, pos_ne_m: Vec2, nav_vel_ne_m_s: Vec2, wind_ne_m_s: Vec2 | None) -> Vec2:
         c = self.cfg
         self.frame.update(t_s, wind_ne_m_s)
         u = self.frame.downwind
+        if self.phase is ArrivalPhase.PASS:
+            (vn, ve), dist = transit_velocity(pos_ne_m, self._target, c.goto_speed_m_s)
+            going = dist > c.goto_tolerance_m and t_s - self._t_phase_s < c.goto_timeout_s
+            if going and not self._pass_late(t_s, pos_ne_m):
+                return (vn, ve)
+            if self._pass_legs and not self._pass_late(t_s, pos_ne_m):
+                self._target = self._pass_legs.pop(0)
+                self._set(ArrivalPhase.PASS, t_s)
+                return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
+            # Pass done: the estimate from the edge as it now is (odour on the pass moved it).
+            self.declared = self.edge.estimate(self.n_reentries)
+            self._target = (self.declared.north_m, self.declared.east_m)
+            self._set(ArrivalPhase.GOTO, t_s)
         if self.phase is ArrivalPhase.GOTO:
             (vn, ve), dist = transit_velocity(pos_ne_m, self._target, c.goto_speed_m_s)
             self._arrived = dist <= c.goto_tolerance_m or t_s - self._t_phase_s >= c.goto_timeout_s
@@ -266,7 +327,7 @@ class ArrivalRule:
                 return vel
             probed = c.upwind_exit_m is not None and self.upwind_since_detection_m >= c.upwind_exit_m
             self._exit(t_s, upwind=self.leashed or probed)
-            if self.phase is ArrivalPhase.GOTO:
+            if self.declared_phase:
                 return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
         if self.phase is ArrivalPhase.RETURN:
             (vn, ve), dist = transit_velocity(pos_ne_m, self._target, c.return_speed_m_s)
