@@ -35,6 +35,13 @@ arrival:
   # (the offset moves the estimate only, not the search) lay 0.81 m downwind of it
   # (median 0.50; TI 0.05: 2.2).
   edge_offset_m: 0.8
+  # Once declared: a pass straight upwind through the estimate, 2.7 m beyond it (the leash:
+  # 3.5 m upwind of the edge), then back to it; odour met on the pass moves the edge and
+  # the pass on with it. The autopilot's velocity lag makes the last detections stop 1-3 m
+  # short of the source at TI 0.05; the pass, flown as a straight line, finds what the
+  # navigator's casts missed there. Chosen (2.7 m over 1.5 m) on training seeds
+  # 5000-5039 and 5100-5199.
+  confirm_pass_m: 2.7
   goto_tolerance_m: 0.2
 plume_lost: {after_s: 50.0, action: wide_cast}
 max_mission_time_s: 400.0
