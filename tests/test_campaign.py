@@ -265,6 +265,9 @@ def test_short_campaign_end_to_end_both_flavours(tmp_path, capsys):
     assert sum(s["arrival"].values()) == 2
     assert {"median", "p90"} <= set(s["final_distance_m"]) and {"median", "p90"} <= set(s["estimate_error_m"])
     assert set(s["success"]) == set(s["ideal_success"]) == {"0.5", "1", "2"}
+    for key in ("full_minus_ideal", "full_minus_upwind"):
+        assert set(s[key]) == {"0.5", "1", "2"} and all(d["flights"] == 2 for d in s[key].values())
+    assert "full loop - ideal" in (out / "summary.md").read_text()
     assert [g["value"] for g in s["by"]["autopilot"]] == ["px4", "ardupilot"]
     for name in ("summary.md", "outcome_map.png", "errors.png"):
         assert (out / name).stat().st_size > 0
@@ -304,3 +307,20 @@ def test_bundled_campaign_files_load(name: str) -> None:
     c = load_campaign(resources.resolve(f"missions/campaign/{name}.yaml"))
     assert c.n_flights >= 1 and c.mission_path.exists() and c.scenario_path.exists()
     assert len(c.flights()) == c.n_flights
+
+
+def _rec(full_ok: bool, ideal_ok: bool) -> dict:
+    return {"full": {"success": {"0.5": full_ok}}, "ideal": {"success": {"0.5": ideal_ok}}}
+
+
+def test_paired_difference_and_its_interval():
+    from plume_pilot.campaign.report import paired_difference
+
+    same = paired_difference([_rec(i % 2 == 0, i % 2 == 0) for i in range(40)], "ideal", [0.5])["0.5"]
+    assert same["difference"] == 0.0 and same["ci95"] == [0.0, 0.0] and same["flights"] == 40
+    # Full loop succeeds everywhere, the ideal vehicle on half the worlds: +0.5, clear of 0.
+    d = paired_difference([_rec(True, i % 2 == 0) for i in range(40)], "ideal", [0.5])["0.5"]
+    assert d["difference"] == 0.5 and 0.3 < d["ci95"][0] < 0.5 < d["ci95"][1] < 0.7
+    # Flights without the kind (ideal: false) give no difference rather than a wrong one.
+    none = paired_difference([{"full": {"success": {"0.5": True}}}], "ideal", [0.5])["0.5"]
+    assert none == {"difference": None, "ci95": None, "flights": 0}

@@ -3,6 +3,8 @@ checked on synthetic data where the right answer is known."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -275,3 +277,15 @@ def test_every_group_table_sets_each_group_beside_its_baseline() -> None:
     assert "| 0.10 / 0.30 / 0.50 |" in row0  # first / middle / last station
     row1 = next(line for line in rep.splitlines() if line.startswith("| 1.0 | 0.15 |"))
     assert "0.300 / 0.250 / +0.050 [+0.030, +0.070]" in row1 and "| - |" in row1
+
+
+def test_wilson_interval_known_values():
+    from plume_pilot.report.tables import wilson_interval
+
+    assert wilson_interval(0, 0) is None
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and math.isclose(hi, 0.2775, abs_tol=1e-4)
+    lo, hi = wilson_interval(10, 10)
+    assert math.isclose(lo, 0.7225, abs_tol=1e-4) and hi == 1.0
+    lo, hi = wilson_interval(5, 10)
+    assert math.isclose(lo, 0.2366, abs_tol=1e-4) and math.isclose(hi, 0.7634, abs_tol=1e-4)

@@ -15,6 +15,7 @@ import numpy as np
 
 from plume_pilot.campaign.spec import Campaign
 from plume_pilot.campaign.store import KINDS, success_key
+from plume_pilot.report.tables import BOOTSTRAP_SEED, gain_interval, wilson_interval
 
 ARRIVALS = ("correct", "false", "missed", "none")
 _KIND_LABEL = {"full": "full loop (SITL)", "ideal": "ideal vehicle", "upwind": "straight upwind (ideal)"}
@@ -31,18 +32,34 @@ def _block(recs: list[dict], radii: list[float], arrival_radius_m: float) -> dic
     """The measures of one kind of flight over ``recs`` (its per-flight records)."""
     n = len(recs)
     arr = Counter(r["arrival"] for r in recs)
+    wins = {success_key(r): sum(bool(x["success"].get(success_key(r))) for x in recs) for r in radii}
     return {
         "flights": n,
         "arrival": {a: arr.get(a, 0) for a in ARRIVALS},
-        "success": {
-            success_key(r): (sum(bool(x["success"].get(success_key(r))) for x in recs) / n if n else None)
-            for r in radii
-        },
+        "success": {k: (w / n if n else None) for k, w in wins.items()},
+        "success_ci95": {k: wilson_interval(w, n) for k, w in wins.items()},
         f"reached_{success_key(arrival_radius_m)}m": (sum(x["reached"] for x in recs) / n if n else None),
         "final_distance_m": _stats([x["final_distance_m"] for x in recs]),
         "estimate_error_m": _stats([x["estimate_error_m"] for x in recs]),
         "closest_approach_m": _stats([x["closest_approach_m"] for x in recs]),
     }
+
+
+def paired_difference(records: list[dict], kind: str, radii: list[float]) -> dict:
+    """Full-loop success minus ``kind``'s on the flights that flew both (the same worlds),
+    with a 95 % bootstrap interval over flights (fixed seed, so the report is reproducible)."""
+    both = [r for r in records if "full" in r and kind in r]
+    out = {}
+    for r in radii:
+        key = success_key(r)
+        a = np.array([bool(x["full"]["success"].get(key)) for x in both])
+        b = np.array([bool(x[kind]["success"].get(key)) for x in both])
+        if not both:
+            out[key] = {"difference": None, "ci95": None, "flights": 0}
+            continue
+        ci = gain_interval(a, b, np.arange(len(both)), np.random.default_rng(BOOTSTRAP_SEED))
+        out[key] = {"difference": float(a.mean() - b.mean()), "ci95": list(ci), "flights": len(both)}
+    return out
 
 
 def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: float | None = None) -> dict:
@@ -66,6 +83,10 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
         "success": full["success"],
         "ideal_success": blocks["ideal"]["success"],
         "upwind_success": blocks["upwind"]["success"],
+        "success_ci95": full["success_ci95"],
+        # What the autopilot, wind estimate and sensor cost; and the gain over flying upwind.
+        "full_minus_ideal": paired_difference(records, "ideal", radii),
+        "full_minus_upwind": paired_difference(records, "upwind", radii),
         "kinds": blocks,
         "failsafes": dict(Counter(fs for f in fulls for fs in f["failsafes"])),
         "errors": sum(1 for f in fulls if f["error"]),
@@ -104,12 +125,23 @@ def _f(x: float | None, fmt: str = ".2f") -> str:
     return "-" if x is None else format(x, fmt)
 
 
+def _diff_cell(d: dict) -> str:
+    if d["difference"] is None:
+        return "-"
+    lo, hi = d["ci95"]
+    return f"{d['difference']:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
+def _ci_cell(rate: float | None, ci: tuple[float, float] | None) -> str:
+    return "-" if rate is None or ci is None else f"{rate:.2f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
 def _row(label: str, b: dict, radii: list[float], ar: float) -> str:
     if not b["flights"]:
         return f"| {label} | 0 |" + " - |" * (len(radii) + 7)
     a = b["arrival"]
     cells = [label, str(b["flights"])]
-    cells += [_f(b["success"][success_key(r)]) for r in radii]
+    cells += [_ci_cell(b["success"][success_key(r)], b["success_ci95"][success_key(r)]) for r in radii]
     cells.append(_f(b[f"reached_{success_key(ar)}m"]))
     cells.append(f"{a['correct']}/{a['false']}/{a['missed']}/{a['none']}")
     fd, ee = b["final_distance_m"], b["estimate_error_m"]
@@ -118,7 +150,7 @@ def _row(label: str, b: dict, radii: list[float], ar: float) -> str:
 
 
 def _header(first: str, radii: list[float], ar: float) -> list[str]:
-    cols = [first, "flights", *[f"success r={r:g} m" for r in radii], f"within {ar:g} m"]
+    cols = [first, "flights", *[f"success r={r:g} m [95 %]" for r in radii], f"within {ar:g} m"]
     cols += ["arrival correct/false/missed/none", "final dist median", "p90", "est. error median", "p90"]
     return ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
 
@@ -141,6 +173,22 @@ def markdown(summary: dict, campaign: Campaign) -> str:
     ]
     for k in KINDS:
         lines.append(_row(_KIND_LABEL[k], summary["kinds"][k], radii, ar))
+    lines += [
+        "",
+        "Paired differences of success on the same worlds (95 % bootstrap interval over flights):",
+        "",
+    ]
+    lines += [
+        "| difference | " + " | ".join(f"r={r:g} m" for r in radii) + " |",
+        "|" + "---|" * (len(radii) + 1),
+    ]
+    for key, label in (
+        ("full_minus_ideal", "full loop - ideal"),
+        ("full_minus_upwind", "full loop - upwind"),
+    ):
+        lines.append(
+            f"| {label} | " + " | ".join(_diff_cell(summary[key][success_key(r)]) for r in radii) + " |"
+        )
     for key, groups in summary["by"].items():
         lines += ["", f"## By {key}", "", *_header(key, radii, ar)]
         for g in groups:

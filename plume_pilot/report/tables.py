@@ -103,6 +103,17 @@ def gain_interval(
     return float(lo), float(hi)
 
 
+def wilson_interval(k: int, n: int, z: float = 1.96) -> tuple[float, float] | None:
+    """Wilson score 95 % interval of a success rate k / n (sensible at 0 and 1 too)."""
+    if n <= 0:
+        return None
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return max(0.0, mid - half), min(1.0, mid + half)
+
+
 def summarise(flights: dict[str, np.ndarray], groups_cfg: list[dict], radii: list[float]) -> list[dict]:
     """One entry per (group, radius): success rate, SD over fields, counts, Table 1 metrics,
     and the straight-upwind baseline flown on the same fields, starts and sensor
