@@ -83,8 +83,9 @@ def test_bench_dask_one_and_two_workers_same_bytes() -> None:
     pytest.importorskip("distributed")
     from plume_pilot.bench.dask import bench_dask
 
-    res = bench_dask(n_flights=40, time_limit_s=4.0)
-    assert res["flights"] == 40
+    res = bench_dask(n_flights=40, time_limit_s=4.0, repeats=2)
+    assert res["flights"] == 40 and res["batches"] == 20
+    assert len(res["speed-up of each pair"].split(", ")) == 2
     assert res["same flights.csv bytes"] is True
 
 

@@ -9,6 +9,9 @@ the compiled kernels. The two runs' ``flights.csv`` must be the same bytes.
 
 from __future__ import annotations
 
+import itertools
+import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -16,11 +19,13 @@ from typing import Any
 
 from plume_pilot.experiment import ExperimentSpec, Progress, resolve_groups, run_experiment
 from plume_pilot.experiment.dask_backend import DaskBackend
+from plume_pilot.experiment.spec import make_batches
 
 
 def scaling_spec(n_flights: int = 20_000, time_limit_s: float = 120.0) -> ExperimentSpec:
-    """Four TI levels x 10 fields, fliers per field to make ``n_flights``; 5 fields a batch
-    (8 batches: enough to keep 2 workers busy, few enough that each is a real batch)."""
+    """Four TI levels x 10 fields, fliers per field to make ``n_flights``; 2 fields a batch.
+    20 batches: with 8 (5 fields a batch) the batches' unequal costs left one worker idle at
+    the end (2 vs 1 workers 1.38-1.90x over five quiet pairs, against 1.73-1.97x)."""
     tis = [0.10, 0.15, 0.20, 0.25]
     per_field = max(1, n_flights // (len(tis) * 10))
     return ExperimentSpec(
@@ -28,15 +33,20 @@ def scaling_spec(n_flights: int = 20_000, time_limit_s: float = 120.0) -> Experi
         sweep={"wind.turbulence_intensity": tis},
         n_fields=10,
         fliers_per_field=per_field,
-        fields_per_batch=5,
+        fields_per_batch=2,
         time_limit_s=time_limit_s,
         sample_paths=0,
     )
 
 
 def bench_dask(
-    n_flights: int = 20_000, workers: tuple[int, ...] = (1, 2), time_limit_s: float = 120.0
+    n_flights: int = 20_000,
+    workers: tuple[int, ...] = (1, 2),
+    time_limit_s: float = 120.0,
+    repeats: int = 3,
 ) -> dict[str, Any]:
+    """Each worker count ``repeats`` times, in turn (1, 2, 1, 2, ...) so that a change of
+    the machine's load falls on both; medians, and the median of the pairs' ratios."""
     try:
         from distributed import LocalCluster
     except ImportError:
@@ -48,11 +58,12 @@ def bench_dask(
     spec = scaling_spec(n_flights, time_limit_s)
     groups = resolve_groups(spec)
     n = len(groups) * spec.n_fields * spec.fliers_per_field
-    res: dict[str, Any] = {"flights": n, "batches": len(groups) * 2}
-    walls = {}
-    csvs = {}
+    res: dict[str, Any] = {"flights": n, "batches": len(make_batches(spec, groups)), "repeats": repeats}
+    walls: dict[int, list[float]] = {w: [] for w in workers}
+    busys: dict[int, list[float]] = {w: [] for w in workers}
+    csvs = set()
     with tempfile.TemporaryDirectory() as tmp:
-        for w in workers:
+        for _, w in itertools.product(range(repeats), workers):
             with (
                 LocalCluster(
                     n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None
@@ -74,15 +85,20 @@ def bench_dask(
                     progress=Progress(2 * n, min_interval_s=60.0),
                     make_report=False,
                 )
-                walls[w] = time.perf_counter() - tic
+                wall = time.perf_counter() - tic
                 cpu1 = backend.client.run(time.process_time)
                 # Cores the workers actually got: on a shared machine, fewer than asked.
-                busy = sum(cpu1[k] - cpu0[k] for k in cpu1 if k in cpu0) / walls[w]
-                csvs[w] = (out / "flights.csv").read_bytes()
-            res[f"wall time, {w} Dask worker(s) (s)"] = walls[w]
-            res[f"worker cores busy on average, {w} worker(s)"] = busy
-    if len(walls) > 1:
-        lo, hi = min(walls), max(walls)
-        res[f"speed-up, {hi} vs {lo} workers"] = walls[lo] / walls[hi]
-        res["same flights.csv bytes"] = len(set(csvs.values())) == 1
+                busys[w].append(sum(cpu1[k] - cpu0[k] for k in cpu1 if k in cpu0) / wall)
+                walls[w].append(wall)
+                csvs.add((out / "flights.csv").read_bytes())
+                shutil.rmtree(out)
+    for w in workers:
+        res[f"wall time, {w} Dask worker(s), median (s)"] = statistics.median(walls[w])
+        res[f"worker cores busy on average, {w} worker(s)"] = statistics.median(busys[w])
+    if len(workers) > 1:
+        lo, hi = min(workers), max(workers)
+        ratios = [a / b for a, b in zip(walls[lo], walls[hi], strict=True)]
+        res[f"speed-up, {hi} vs {lo} workers, median of pairs"] = statistics.median(ratios)
+        res["speed-up of each pair"] = ", ".join(f"{r:.2f}" for r in ratios)
+        res["same flights.csv bytes"] = len(csvs) == 1
     return res

@@ -62,6 +62,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="measure a ~20,000-flight file on a local Dask cluster of 1 and 2 workers",
     )
     p.add_argument("--dask-flights", type=int, default=20_000, help="flights of the Dask file")
+    p.add_argument(
+        "--dask-repeats",
+        type=int,
+        default=3,
+        metavar="N",
+        help="pairs of 1- and 2-worker runs, in turn; medians are reported (default: 3)",
+    )
     p.add_argument("--out", type=Path, default=None, help="keep the sweep's outputs here (default: discard)")
     p.add_argument("--no-hooks", action="store_true", help="skip the other subsystems' sections (SITL, fly)")
     _register_soak(p)
@@ -110,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
     if getattr(args, "soak", False):
         return _run_soak(args)
-    for name in ("fields", "fliers", "steps", "brute_steps"):
+    for name in ("fields", "fliers", "steps", "brute_steps", "dask_flights", "dask_repeats"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
@@ -142,7 +149,9 @@ def run(args: argparse.Namespace) -> int:
         rows = cost_curves(fliers=tuple(args.curve_fliers or FLIERS), out_dir=args.curves)
         _print_section(f"cost curves (also {args.curves}/cost_curves.csv, .png)", curve_table(rows), out)
     if args.dask:
-        _print_section("Dask scaling (local cluster)", bench_dask(args.dask_flights), out)
+        _print_section(
+            "Dask scaling (local cluster)", bench_dask(args.dask_flights, repeats=args.dask_repeats), out
+        )
     _print_section("memory", peak_memory_mb(), out)
     if args.no_hooks:
         return 0
