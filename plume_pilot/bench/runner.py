@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import resource
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -124,18 +125,23 @@ def bench_runner(
     return res
 
 
+_FUSED_REPEATS = 5
+
+
 def _fused_rate(n_fields: int, n_fliers: int, steps: int, warm_s: float, seed: int) -> float:
     """Flier-steps/s of the compiled batch loop (``experiment.fused``: a strategy pass and its
     upwind twins) from the same warmed field and in-plume positions as the brute force, over
     ``steps`` steps, retirement and exact re-summations included (it runs the whole loop, so
-    the rate is wall time over all steps, not a median step)."""
+    the rate is wall time over all steps, not a median step). The loop is flown
+    ``_FUSED_REPEATS`` times and the median taken: a single 0.1 s run moved by ±40 % from run
+    to run (the first also faults in the trajectory buffer that later batches reuse)."""
     from plume_pilot.experiment import batch, fused
     from plume_pilot.experiment.env import Observation, sense
 
     fw0, xy0, t0, dt = _warm_field(n_fields, n_fliers, warm_s, seed)
     navs = (fw0.navigator.params, batch.baseline_navigator(fw0.navigator.params))
     walls = []
-    for n in (2, steps):  # the first call loads the compiled loop
+    for n in (2,) + (steps,) * _FUSED_REPEATS:  # the first call loads the compiled loop
         fw = copy.deepcopy(fw0)
         frozen = np.zeros(xy0.shape[0], dtype=bool)
         wind, conc = sense(fw.env.flier_wind, fw.puffs, fw.field_of, t0, xy0, frozen)
@@ -143,7 +149,7 @@ def _fused_rate(n_fields: int, n_fliers: int, steps: int, warm_s: float, seed: i
         tic = time.perf_counter()
         fused.fly_both(fw, navs, 1, n, 0)
         walls.append(time.perf_counter() - tic)
-    return 2 * xy0.shape[0] * steps / walls[-1]
+    return 2 * xy0.shape[0] * steps / statistics.median(walls[1:])
 
 
 def _bench_runner(
