@@ -13,6 +13,7 @@ sensor:                          # the odour sensor's decision: reading -> detec
   threshold: 0.0635
   stale_s: 1.0                   # older odour -> no detection (warned once)
   min_hits: 1                    # consecutive readings >= threshold for a detection
+  lag_s: 0.0                     # the sensor's first-order time constant tau (s): readings are compensated, y + tau dy/dt
 strategy:
   navigator:                     # plume_pilot.navigation.NavigatorParams
     strategy: crossing_time      # or internal_counter (fixed counter-turn legs of counter_s)
@@ -20,9 +21,14 @@ strategy:
     alpha_min_deg: 30.0          # cast angle to upwind, drawn uniformly in [min, max] per cycle
     alpha_max_deg: 120.0
     counter_s: 1.0               # internal_counter only
+    cast: paper                  # legs from t_c: paper (t_c each, alternating) | centred (first t_c/2) | expanding
+    cast_growth: 1.2             # expanding only: each leg this factor longer than the last
+    count_resolution_s: 0.25     # episodes and legs shorter than this are not counted (summary metrics only)
     min_wind_m_s: 1.0e-6         # below this the upwind direction is undefined: hover
   step_hz: 10.0                  # navigator rate (the setpoint stream runs at 20 Hz regardless)
   seed: 0
+  line_hold_gain_per_s: 0.0      # surging: steer back onto the line through the newest detection (1/s; 0 off)
+  line_hold_max_m_s: 0.5         # at most this fast across the line
 arrival:                         # the pilot cannot know the source: no odour lies upwind of it
   odour_level: 2.0               # a reading >= this is a young puff (near the source); needed first
   max_upwind_of_last_detection_m: 2.5  # leash: upwind command cut this far upwind of the newest detection
@@ -33,6 +39,8 @@ arrival:                         # the pilot cannot know the source: no odour li
   min_reentries: 2               # re-entries whose upwind reach did not move the edge -> arrival
   confirm_m: 1.0                 # reaching further upwind than this beyond the edge moves it
   edge_offset_m: 0.0             # the source is this far upwind of the detections' edge
+  upwind_exit_m: null            # no odour for lost_s once this far upwind of the newest detection = left upwind
+  confirm_pass_m: null           # once declared: fly this far upwind through the estimate (leash-bounded), then back
   min_uncertainty_m: 0.3         # floor of the estimate's reported uncertainty
   wind_average_s: 30.0           # "upwind" is along the measured wind averaged over this
   goto_speed_m_s: 0.5            # arrival: fly to the estimate, then the end action there

@@ -143,3 +143,27 @@ def test_strategy_embeds_the_navigators_parameters():
     from plume_pilot.mission import Mission
 
     assert Mission().strategy.navigator == NavigatorParams()
+
+
+def test_example_mission_states_every_key():
+    """missions/example.yaml is the mission reference: every parameter appears in it."""
+    import dataclasses
+    import typing
+
+    import yaml
+
+    from plume_pilot.mission import Mission
+
+    missing = []
+
+    def walk(cls: type, d: object, path: str) -> None:
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            key = f"{path}{f.name}"
+            if not isinstance(d, dict) or f.name not in d:
+                missing.append(key)
+            elif dataclasses.is_dataclass(hints[f.name]):
+                walk(hints[f.name], d[f.name], key + ".")
+
+    walk(Mission, yaml.safe_load((MISSIONS / "example.yaml").read_text()), "")
+    assert missing == []
