@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -324,3 +325,21 @@ def test_paired_difference_and_its_interval():
     # Flights without the kind (ideal: false) give no difference rather than a wrong one.
     none = paired_difference([{"full": {"success": {"0.5": True}}}], "ideal", [0.5])["0.5"]
     assert none == {"difference": None, "ci95": None, "flights": 0}
+
+
+def test_the_sitl_front_end_exits_when_its_worker_is_already_gone():
+    """A worker killed while starting its SITL never arms the child's death signal: the
+    child must notice that its parent is not the worker that started it, and not fly."""
+    import subprocess
+    import sys
+
+    from plume_pilot.campaign.flights import _SITL_FRONT_END
+
+    def run(parent_pid: int) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, "-c", _SITL_FRONT_END, str(parent_pid), "--help"]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+
+    gone = run(os.getpid() + 1_000_000)  # no such parent
+    assert gone.returncode == 1 and "usage" not in gone.stdout
+    ours = run(os.getpid())
+    assert ours.returncode == 0 and "usage" in ours.stdout

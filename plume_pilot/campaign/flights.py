@@ -43,15 +43,20 @@ _IDEAL_TRUTH_HZ = 4.0
 _BACKSTOP_MARGIN_S = 120.0
 
 # The SITL child dies with its worker (Linux PR_SET_PDEATHSIG), then runs the SITL's
-# command line exactly as SitlProcess's default front end would.
+# command line exactly as SitlProcess's default front end would. A worker stopped while it
+# was still starting the child (before Popen returned, so its SIGTERM handler had no process
+# to kill; the campaign tests signal just then) dies before the prctl takes effect, which
+# never fires for a parent already gone: the child then sees another parent and exits.
 _SITL_FRONT_END = (
-    "import ctypes, signal, sys\n"
+    "import ctypes, os, signal, sys\n"
     "try:\n"
     "    ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))\n"
     "except (OSError, AttributeError):\n"
     "    pass\n"
+    "if os.getppid() != int(sys.argv[1]):\n"
+    "    sys.exit(1)\n"
     "from plume_pilot.cli import main\n"
-    "sys.exit(main(['sitl', *sys.argv[1:]]))\n"
+    "sys.exit(main(['sitl', *sys.argv[2:]]))\n"
 )
 
 
@@ -167,7 +172,7 @@ def fly_full_loop(flight: Flight, out: Path, sitl_mode: str, speed: float, arriv
         "truth": truth,
         "log": out / "sitl.log",
         "duration_s": backstop + _BACKSTOP_MARGIN_S,
-        "command": (sys.executable, "-c", _SITL_FRONT_END),
+        "command": (sys.executable, "-c", _SITL_FRONT_END, str(os.getpid())),
     }
     if sitl_mode == "lockstep":
         kwargs["lockstep"] = True
