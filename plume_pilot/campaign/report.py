@@ -49,14 +49,13 @@ def paired_difference(records: list[dict], kind: str, radii: list[float]) -> dic
     """Full-loop success minus ``kind``'s on the flights that flew both (the same worlds),
     with a 95 % bootstrap interval over flights (fixed seed, so the report is reproducible)."""
     both = [r for r in records if "full" in r and kind in r]
+    if not both:
+        return {success_key(r): {"difference": None, "ci95": None, "flights": 0} for r in radii}
     out = {}
     for r in radii:
         key = success_key(r)
         a = np.array([bool(x["full"]["success"].get(key)) for x in both])
         b = np.array([bool(x[kind]["success"].get(key)) for x in both])
-        if not both:
-            out[key] = {"difference": None, "ci95": None, "flights": 0}
-            continue
         ci = gain_interval(a, b, np.arange(len(both)), np.random.default_rng(BOOTSTRAP_SEED))
         out[key] = {"difference": float(a.mean() - b.mean()), "ci95": list(ci), "flights": len(both)}
     return out
