@@ -347,6 +347,10 @@ def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
     if buf is None or buf.size < need:
         _TRAJ.buf = None  # the old one is freed before the new one is faulted in
         buf = _TRAJ.buf = np.empty(need)
+        # Touched in order now: here (a VM) first touches cost ~10x more when the compiled
+        # loop makes them, a few pages a step between its other work (0.55 s vs 0.05 s
+        # for the paper's batches).
+        buf.fill(0.0)
     return buf[:need].reshape(n_rows, n_cols, 2)
 
 

@@ -308,11 +308,15 @@ def run_experiments(
 def _jobs(exps: list[_Experiment]) -> tuple[list[Job], dict]:
     """The run's tasks: the virtual-plume measurements not yet made (one per world), then
     every batch, largest first (the last to finish are small), each waiting for its world's
-    measurement. Also: measurement job -> its ``_MEASURED`` key."""
+    measurement; among equal batches, the experiments with the costlier reports first.
+    Also: measurement job -> its ``_MEASURED`` key."""
     measures: list[Job] = []
     plume_of: dict = {}
     job_of: dict = {}
     batches = []
+    # Among equal batches, those of experiments with the costlier reports go first: the
+    # last experiment to finish writes its report while the workers have nothing left.
+    weight = [report.report_weight(list(e.spec.sweep)) for e in exps]
     for i, e in enumerate(exps):
         st = e.spec.start
         for b in e.todo:
@@ -333,11 +337,12 @@ def _jobs(exps: list[_Experiment]) -> tuple[list[Job], dict]:
             batches.append(
                 (
                     -cost,
+                    -weight[i],
                     len(batches),
                     Job(("batch", i, b.index), _run_batch_task, (e.spec, g, b, e.seed, plume)),
                 )
             )
-    return measures + [j for _, _, j in sorted(batches, key=lambda t: t[:2])], plume_of
+    return measures + [j for *_, j in sorted(batches, key=lambda t: t[:3])], plume_of
 
 
 def _here(jobs: list[Job], keep: Any, on_progress: Any, interrupts: Interrupts) -> None:

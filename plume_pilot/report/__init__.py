@@ -19,7 +19,12 @@ from plume_pilot.report.figures import (
     fig_success_grid,
     fig_velocity_field,
 )
-from plume_pilot.report.reproduction import reproduction_md, write_combined, write_experiment_outputs
+from plume_pilot.report.reproduction import (
+    report_weight,
+    reproduction_md,
+    write_combined,
+    write_experiment_outputs,
+)
 from plume_pilot.report.tables import (
     COUNTER_KEY,
     GUST_KEY,
@@ -54,6 +59,7 @@ __all__ = [
     "fig_success_grid",
     "fig_velocity_field",
     "read_flights",
+    "report_weight",
     "reproduction_md",
     "success_series",
     "summarise",

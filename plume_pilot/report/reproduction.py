@@ -196,6 +196,13 @@ def group_table(name: str, s: dict) -> list[str]:
 
 
 # -- entry points ------------------------------------------------------------------------------
+def report_weight(sweep_keys: list[str]) -> int:
+    """How many figures :func:`write_experiment_outputs` draws for an experiment sweeping
+    ``sweep_keys``: its cost, most of it rendering, for a runner that orders work by it."""
+    key = sweep_keys[0] if sweep_keys else None
+    return 1 + (key is not None) + 2 * (key == TI_KEY)
+
+
 def write_experiment_outputs(
     out: Path,
     spec: Any,
