@@ -22,7 +22,9 @@ the reference path.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import mmap
 import threading
 from collections.abc import Callable
 
@@ -346,12 +348,21 @@ def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
     buf = getattr(_TRAJ, "buf", None)
     if buf is None or buf.size < need:
         _TRAJ.buf = None  # the old one is freed before the new one is faulted in
-        buf = _TRAJ.buf = np.empty(need)
-        # Touched in order now: here (a VM) first touches cost ~10x more when the compiled
-        # loop makes them, a few pages a step between its other work (0.55 s vs 0.05 s
-        # for the paper's batches).
-        buf.fill(0.0)
+        buf = _TRAJ.buf = _huge_page_array(need)
     return buf[:need].reshape(n_rows, n_cols, 2)
+
+
+def _huge_page_array(n: int) -> np.ndarray:
+    """``n`` float64 in memory the kernel may back with 2 MB pages (Linux, transparent huge
+    pages on request): the trajectories are written a step (a few pages) at a time, and with
+    4 KB pages their first touches and TLB misses cost as much as a batch's own work here.
+    Touched once, in order, here."""
+    m = mmap.mmap(-1, max(n, 1) * 8)
+    with contextlib.suppress(AttributeError, OSError):
+        m.madvise(mmap.MADV_HUGEPAGE)
+    buf = np.frombuffer(m, dtype=np.float64)
+    buf.fill(0.0)
+    return buf
 
 
 def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
