@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import multiprocessing
 import signal
 import sys
@@ -111,6 +112,10 @@ def _worker_main(tasks: Any, results: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent()
+    # What the worker inherited (numba, numpy, the parent's state: ~150k objects) lives as
+    # long as it does; left to the collector, every full collection walks it again while
+    # the batches' rows are made (~4 % of a batch's time).
+    gc.freeze()
     while True:
         task = tasks.get()
         if task is None:
