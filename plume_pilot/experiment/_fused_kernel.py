@@ -45,6 +45,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     CAST_START,
     CASTS,
     CONC,
+    COS_A,
     CYCLES,
     DETECTIONS,
     DONE,
@@ -103,6 +104,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     S_UPWIND,
     SEARCH_T,
     SIDE,
+    SIN_A,
     START_STEP,
     STARTED,
     SURGE_END,
@@ -403,6 +405,11 @@ def _decide_and_move(
                 fs[SIDE, i] = -fs[SIDE, i]
                 ist[LEG_INDEX, i] += 1
                 _start_leg(fs, ist, nav, growth, p, i, t)
+            if start_cast or switch:
+                # The leg's angle is fixed until the next leg: its cosine and sine once.
+                ang = fs[SIDE, i] * fs[ALPHA, i]
+                fs[COS_A, i] = math.cos(ang)
+                fs[SIN_A, i] = math.sin(ang)
         ist[PHASE, i] = phase
         # Heading relative to the local wind (Navigator.step's last lines).
         # A waiting flier does not move (its heading is not needed); off a cast leg the
@@ -416,8 +423,7 @@ def _decide_and_move(
                 ux = -wx / speed
                 uy = -wy / speed
                 if phase == 3:
-                    ang = fs[SIDE, i] * fs[ALPHA, i]
-                    cs, sn = math.cos(ang), math.sin(ang)
+                    cs, sn = fs[COS_A, i], fs[SIN_A, i]
                 else:
                     cs, sn = 1.0, 0.0
                 gs = nav[p, P_GS]

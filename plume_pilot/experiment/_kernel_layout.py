@@ -17,7 +17,9 @@ AT_PUFFS = 2
 T_ONSET, T_C, SURGE_END, ALPHA, SIDE, LEG_START, LEG_LEN, CAST_START = 0, 1, 2, 3, 4, 5, 6, 7
 CYCLES, TURNS, SEARCH_T, X, Y, WX, WY, CONC = 8, 9, 10, 11, 12, 13, 14, 15
 F_CYCLES, F_TURNS, F_SEARCH_T, TX, YX = 16, 17, 18, 19, 20
-N_FS = 21
+# The cosine and sine of the current cast leg's angle (set as the leg starts).
+COS_A, SIN_A = 21, 22
+N_FS = 23
 # Int state rows (ist).
 PHASE, IN_PUFF, LEG_INDEX, DETECTIONS, CASTS, LEGS, STARTED, START_STEP = 0, 1, 2, 3, 4, 5, 6, 7
 END_STEP, DONE_F, RUN, PREV_DET, F_DETECTIONS = 8, 9, 10, 11, 12
