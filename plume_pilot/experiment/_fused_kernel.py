@@ -63,6 +63,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     K_BAND,
     K_BH,
     K_BZ,
+    K_CLOSE_CALL,
     K_COARSE,
     K_DT,
     K_DZ,
@@ -70,6 +71,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     K_MASS,
     K_MEANDER_A,
     K_MEANDER_P,
+    K_NEGLIGIBLE,
     K_NORM,
     K_PERIOD,
     K_RETIRE_EVERY,
@@ -120,6 +122,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
 )
 from plume_pilot.experiment._readings_kernel import _readings
 from plume_pilot.experiment._stream_kernel import stream_step, uniform
+from sim._compiled import retire_count
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -191,12 +194,15 @@ def run(
     tab,
     s_out,
     d_out,
+    rcoef,
+    edges,
 ):
     """Advance the batch; returns a status (module constants). ``lc[C_ENTRY]`` says where
     step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2).
     Flier ``i``'s positions go to column ``traj_slot[i]`` of ``traj`` and its detection
     onsets to ``onset_slot[i]`` of ``onset`` (-1: not kept). ``mode`` 2 feeds
-    ``_stream_kernel`` (the second run of a batch flown twice, ``fused``)."""
+    ``_stream_kernel`` (the second run of a batch flown twice, ``fused``). ``rcoef`` and
+    ``edges``: the retirement count's inputs (``sim.retire.n_retirable``)."""
     m_all = fs.shape[1]
     k_half = m_all // 2
     n_f = pxy.shape[0]
@@ -301,7 +307,8 @@ def run(
         lc[C_ENTRY] = AT_OBSERVE
         if t_next + 1e-9 >= lst[L_NEXT_RETIRE]:
             lst[L_NEXT_RETIRE] = t_next + cst[K_RETIRE_EVERY]
-            return RETIRE
+            if not _retire_settled(pxy, rel_t, lc, t_next, rcoef, edges, cst):
+                return RETIRE
 
 
 @_jit
@@ -457,3 +464,22 @@ def _decide_and_move(
             traj[k + 1, traj_slot[i], 1] = ny
     lst[L_T_PREV] = t
     lc[C_HAS_PREV] = 1
+
+
+@_jit
+def _retire_settled(pxy, rel_t, lc, t, rcoef, edges, cst):
+    """The puffs' retirement as ``PuffField.n_retirable`` starts it: the compiled count
+    (``sim._compiled.retire_count``) on the live puffs at time ``t``. Applied here if it
+    settles (returns True); else Python decides (numpy, ``sim.retire``) from the same state."""
+    ps, pe = lc[C_PS], lc[C_PE]
+    n_p = pe - ps
+    limit = n_p - 1
+    if limit <= 0:
+        return True
+    # The floor, n_p * negligible * C*, in Python's order of operations.
+    rcoef[8] = n_p * cst[K_NEGLIGIBLE] * cst[K_THR]
+    n, settled = retire_count(pxy[:, ps:pe, 0], rel_t[ps:pe], t, rcoef, edges, limit, cst[K_CLOSE_CALL])
+    if settled:
+        lc[C_PS] = ps + n
+        return True
+    return False

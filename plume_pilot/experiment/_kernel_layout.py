@@ -32,8 +32,8 @@ C_PAPER, C_CENTRED, C_EXPANDING = 0, 1, 2
 # Constants vector (cst).
 K_DT, K_THR, K_BAND, K_MASS, K_NORM, K_AH, K_AZ, K_BH, K_BZ = range(9)
 K_DZ, K_PERIOD, K_U, K_MEANDER_A, K_MEANDER_P, K_RMS, K_FLOOR, K_RETIRE_EVERY = range(9, 17)
-K_COARSE = 17
-N_CST = 18
+K_COARSE, K_NEGLIGIBLE, K_CLOSE_CALL = 17, 18, 19
+N_CST = 20
 # Loop state vector (lst, float64) and counters (lc, int64).
 L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
 C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)

@@ -32,7 +32,7 @@ import numpy as np
 
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import CastVariant, NavigatorParams, Strategy
-from sim import kernels
+from sim import kernels, retire
 from sim import plume as plume_mod
 from sim.config import WorldConfig
 from sim.plume import reference_concentration
@@ -172,6 +172,25 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     # The coarse pass's cut-off (all its omitted terms together: 1e-3 C*, _fused_kernel).
     cst[fk.K_COARSE] = puffs.threshold * 1e-3
     cst[fk.K_RETIRE_EVERY] = plume_mod._RETIRE_EVERY_S
+    # The retirement count's inputs, as sim.retire.n_retirable builds them (its floor, which
+    # depends on the live puffs, is set in the loop).
+    cst[fk.K_NEGLIGIBLE] = plume_mod._NEGLIGIBLE
+    cst[fk.K_CLOSE_CALL] = retire._CLOSE_CALL
+    rcoef = np.array(
+        [
+            puffs.a_h,
+            puffs.a_z,
+            pp.growth_exponent_h,
+            pp.growth_exponent_z,
+            pp.puff_mass,
+            retire._NORM,
+            plume_mod._NEGLIGIBLE * puffs.threshold,
+            plume_mod._RETIRE_MARGIN * puffs.threshold,
+            0.0,
+            puffs._growth_power(),
+        ]
+    )
+    edges = retire._edges(plume_mod._RETIRE_CELLS)
 
     lst = np.zeros(3)
     lst[fk.L_PUFF_T] = puffs.t_s
@@ -260,6 +279,8 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
             stream["tab"],
             stream["s_out"],
             stream["d_out"],
+            rcoef,
+            edges,
         )
         if status == fk.DONE:
             break
