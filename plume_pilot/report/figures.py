@@ -2,7 +2,9 @@
 
 Drawn with matplotlib's object-oriented API (``matplotlib.figure.Figure``, no pyplot): a
 figure renders to PNG without any backend being selected, so importing this module changes
-nothing in the caller's matplotlib state.
+nothing in the caller's matplotlib state. matplotlib is imported on the first figure: it is
+a third of a second that every command importing the runner would otherwise pay at start
+(and every worker the runner forks would carry).
 """
 
 from __future__ import annotations
@@ -11,8 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle
 
 from plume_pilot.report.tables import (
     COUNTER_KEY,
@@ -34,6 +34,13 @@ FIG_NAMES = {
 }
 
 
+def _figure(**kw: Any) -> Any:
+    """A ``matplotlib.figure.Figure`` (matplotlib imported here, on first use)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kw)
+
+
 def fig_velocity_field(out: Path, snap: dict, label: str) -> None:
     rows = [
         ["wind", x, y, u, v, ""]
@@ -44,7 +51,7 @@ def fig_velocity_field(out: Path, snap: dict, label: str) -> None:
         for x, y, s in zip(snap["puff_x_m"], snap["puff_y_m"], snap["puff_sigma_h_m"], strict=True)
     ]
     write_csv(out / "fig2_velocity_field.csv", ["kind", "x_m", "y_m", "u_m_s", "v_m_s", "sigma_h_m"], rows)
-    fig = Figure(figsize=(9, 3.6))
+    fig = _figure(figsize=(9, 3.6))
     ax = fig.subplots()
     ax.quiver(
         snap["grid_x_m"],
@@ -79,7 +86,9 @@ def fig_paths(out: Path, summary: dict, paths: dict[int, list[dict]], radius: fl
     cols = [c for c in table1_columns(summary) if value(c[1], TI_KEY) is not None]
     if not cols:
         return
-    fig = Figure(figsize=(11, 7.5))
+    from matplotlib.patches import Circle
+
+    fig = _figure(figsize=(11, 7.5))
     axes = fig.subplots(2, 2)
     rows = []
     for ax, (lab, e), tag in zip(axes.flat[:3], cols, "abc", strict=False):
@@ -130,7 +139,7 @@ def fig_success(out: Path, summary: dict, key: str, ax: Any = None, write: bool 
     series = success_series(summary, key)
     own = ax is None
     if own:
-        fig = Figure(figsize=(6, 4.2))
+        fig = _figure(figsize=(6, 4.2))
         ax = fig.subplots()
     rows = []
     xs_all = [p[0] for pts in series.values() for p in pts]
@@ -205,7 +214,7 @@ def fig_success_grid(out: Path, summary: dict, keys: list[str], radius: float) -
         lines.setdefault(label, []).append(
             (x, e["success_rate"], e["success_sd"], e.get("baseline_success_rate"))
         )
-    fig = Figure(figsize=(6, 4.2))
+    fig = _figure(figsize=(6, 4.2))
     ax = fig.subplots()
     rows = []
     for i, (label, pts) in enumerate(sorted(lines.items(), key=lambda kv: str(kv[0]))):
@@ -247,7 +256,7 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
     if not top > 0:
         return  # every deviation 0: no distribution to draw
     bins = np.linspace(0, top, 31)
-    fig = Figure(figsize=(8.2, 4.5))
+    fig = _figure(figsize=(8.2, 4.5))
     ax = fig.subplots()
     rows, stats = [], []
     for e in ti_entries:
@@ -280,7 +289,7 @@ def fig_lateral_pdf(out: Path, summary: dict, flights: dict[str, np.ndarray], ra
 def fig_meandering_gusts(out: Path, meandering: dict, gusts: dict) -> None:
     """Fig. 7: success vs meandering (a) and vs gusts (b), from two experiments' summaries."""
     me, gu = meandering, gusts
-    fig = Figure(figsize=(11, 4.2))
+    fig = _figure(figsize=(11, 4.2))
     axes = fig.subplots(1, 2, sharey=True)
     fig_success(out, me, MEANDER_KEY, ax=axes[0], write=False)
     fig_success(out, gu, GUST_KEY, ax=axes[1], write=False)
