@@ -18,8 +18,6 @@ from sim.sitl.link import key_from_passphrase
 from sim.sitl.runner import Runner
 from sim.sitl.scenario import Scenario
 
-DEFAULT_URL = "udpout:127.0.0.1:14540"
-
 
 def load_scenario(path: str | Path | None) -> Scenario:
     """The scenario at ``path`` (or the bundled default, or built-in defaults)."""

@@ -11,7 +11,11 @@ import sys
 
 from plume_pilot import resources
 from plume_pilot.cli.common import BUNDLED, HelpFormatter
-from plume_pilot.sitl import DEFAULT_URL
+
+# Where the SITL sends MAVLink unless told (PX4 SITL's offboard port). Owned here, not by
+# plume_pilot.sitl: every command builds this parser, and importing the SITL library for a
+# constant would load the autopilot and pymavlink into `plume-pilot experiment` too.
+DEFAULT_URL = "udpout:127.0.0.1:14540"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
