@@ -481,3 +481,28 @@ def test_a_backend_without_jobs_gets_the_measurements_first(tmp_path: Path) -> N
     b = _PlainBackend()
     assert _outputs(_run(f, tmp_path / "plain", backend=b)) == want
     assert b.calls == [2, 4]  # two worlds measured, then the four batches
+
+
+def test_batches_of_experiments_with_costlier_reports_run_first(tmp_path: Path, monkeypatch) -> None:
+    """Among equal batches, the TI sweep's (four figures) are handed out before the
+    meandering sweep's (two), whatever the order of the files; and the weight the runner
+    orders by is the number of figures each report draws."""
+    from plume_pilot import report
+    from plume_pilot.experiment import runner
+
+    short = SMALL.replace("n_fields: 3", "n_fields: 2")
+    meander = short.replace("name: small", "name: meander").replace(
+        "wind.turbulence_intensity: [0.05, 0.30]", "wind.meander_amplitude_m_s: [0.0, 0.1]"
+    )
+    specs = [load_spec(_write(tmp_path, t, f"{n}.yaml")) for n, t in (("m", meander), ("t", short))]
+    order = []
+
+    def record(jobs, workers, keep, on_progress, interrupts) -> None:
+        order.extend(j.key for j in jobs if j.key[0] == "batch")
+        runner._here(jobs, keep, on_progress, interrupts)
+
+    monkeypatch.setattr(runner, "run_jobs_in_workers", record)
+    dirs = runner.run_experiments([(s, g, tmp_path / s.name) for s, g in specs], workers=2)
+    assert [k[1] for k in order] == [1, 1, 0, 0]
+    for (spec, _), d in zip(specs, dirs, strict=True):
+        assert len(list(d.glob("*.png"))) == report.report_weight(list(spec.sweep))
