@@ -374,14 +374,18 @@ def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
 
 
 def _huge_page_array(n: int) -> np.ndarray:
-    """``n`` float64 in memory the kernel may back with 2 MB pages (Linux, transparent huge
-    pages on request): the trajectories are written a step (a few pages) at a time, and with
-    4 KB pages their first touches and TLB misses cost as much as a batch's own work here.
-    Touched once, in order, here."""
-    m = mmap.mmap(-1, max(n, 1) * 8)
-    with contextlib.suppress(AttributeError, OSError):
-        m.madvise(mmap.MADV_HUGEPAGE)
-    buf = np.frombuffer(m, dtype=np.float64)
+    """``n`` float64 in private memory the kernel may back with 2 MB pages (Linux,
+    transparent huge pages on request): the trajectories are written a step (a few pages) at
+    a time, and with 4 KB pages their first touches and TLB misses cost as much as a batch's
+    own work here. Private, so a forked worker gets its own copy. Touched once, in order."""
+    private = getattr(mmap, "MAP_PRIVATE", None), getattr(mmap, "MAP_ANONYMOUS", None)
+    if None in private:
+        buf = np.empty(n)
+    else:
+        m = mmap.mmap(-1, max(n, 1) * 8, flags=private[0] | private[1])
+        with contextlib.suppress(AttributeError, OSError):
+            m.madvise(mmap.MADV_HUGEPAGE)
+        buf = np.frombuffer(m, dtype=np.float64)
     buf.fill(0.0)
     return buf
 
