@@ -13,6 +13,7 @@ import csv
 import hashlib
 import io
 import json
+import operator
 import os
 import shutil
 from pathlib import Path
@@ -49,13 +50,13 @@ def flight_columns(spec: ExperimentSpec, groups: list[Group]) -> list[str]:
 
 
 def row_csv(rows: list[dict], columns: list[str], header: bool) -> str:
-    """CSV text of ``rows``; floats by ``repr`` (round-trip exact)."""
+    """CSV text of ``rows``; floats by ``repr`` (round-trip exact: the csv module writes a
+    float as its repr)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     if header:
         w.writerow(columns)
-    for r in rows:
-        w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
+    w.writerows(map(operator.itemgetter(*columns), rows))
     return buf.getvalue()
 
 
