@@ -160,7 +160,10 @@ def _mean_wind(t, cst, g_start, g_hold, g_amp, phase, f):
             gust = g_amp[f, g]
             break
     u = cst[K_U] + gust
-    v = cst[K_MEANDER_A] * math.sin(2 * math.pi * t / cst[K_MEANDER_P] + phase[f])
+    # Without meandering the reference's A * sin(...) is +-0.0, and v is only ever added to
+    # a draw, never -0.0 (0.0 + scale * z), or to 0.0: the sum is the same with 0.0.
+    a = cst[K_MEANDER_A]
+    v = 0.0 if a == 0.0 else a * math.sin(2 * math.pi * t / cst[K_MEANDER_P] + phase[f])
     return u, v
 
 
