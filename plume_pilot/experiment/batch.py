@@ -38,7 +38,7 @@ from plume_pilot.experiment.spec import (
 )
 from plume_pilot.experiment.start import measure_start_plume
 from plume_pilot.experiment.start import start_half_width as measured_start
-from plume_pilot.metrics import FlightMetrics, flight_metrics
+from plume_pilot.metrics import flight_metrics
 from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
 from sim import kernels
 from sim.config import WorldConfig
@@ -348,10 +348,21 @@ def _fly(
     )
 
 
+_METRIC_FIELDS = (
+    "started",
+    "crossed",
+    "crossing_y_m",
+    "trajectory_length_m",
+    "flight_time_s",
+    "lateral_deviation",
+)
+
+
 def _batch_metrics(
     traj: np.ndarray, start_step: np.ndarray, end_step: np.ndarray, t_axis: np.ndarray, dt: float
-) -> list[FlightMetrics]:
-    """``metrics.flight_metrics`` of every flier (compiled when the kernels are: the same bits)."""
+) -> dict[str, np.ndarray]:
+    """``metrics.flight_metrics`` of every flier as columns (FlightMetrics fields; compiled
+    when the kernels are: the same bits)."""
     k_all = traj.shape[1]
     if kernels.backend() != "compiled":
         out = []
@@ -361,7 +372,7 @@ def _batch_metrics(
                 out.append(flight_metrics(t_axis[s0 : s1 + 1], traj[s0 : s1 + 1, i], t_axis[s0]))
             else:
                 out.append(flight_metrics(t_axis[:1], traj[:1, i], None))
-        return out
+        return {k: np.array([getattr(m, k) for m in out]) for k in _METRIC_FIELDS}
     from plume_pilot.experiment._metrics_kernel import batch_metrics
 
     mf = np.empty((4, k_all))
@@ -375,12 +386,7 @@ def _batch_metrics(
         mf,
         mb,
     )
-    return [
-        FlightMetrics(
-            bool(mb[0, i]), bool(mb[1, i]), float(mf[0, i]), float(mf[1, i]), float(mf[2, i]), float(mf[3, i])
-        )
-        for i in range(k_all)
-    ]
+    return dict(zip(_METRIC_FIELDS, (mb[0] == 1, mb[1] == 1, *mf), strict=True))
 
 
 def _rows_and_paths(
@@ -408,48 +414,38 @@ def _rows_and_paths(
     k_all = start_step.shape[0]
     t_axis = np.arange(last + 1) * dt
 
-    if metrics_arrays is None:
-        metrics = _batch_metrics(traj, start_step, end_step, t_axis, dt)
-    else:
-        ma = metrics_arrays
-        metrics = [
-            FlightMetrics(
-                bool(ma["started"][i]),
-                bool(ma["crossed"][i]),
-                float(ma["crossing_y_m"][i]),
-                float(ma["trajectory_length_m"][i]),
-                float(ma["flight_time_s"][i]),
-                float(ma["lateral_deviation"][i]),
-            )
-            for i in range(k_all)
-        ]
+    ma = _batch_metrics(traj, start_step, end_step, t_axis, dt) if metrics_arrays is None else metrics_arrays
+    # Columns as Python values (tolist), then one dict per flier: the values FlightMetrics
+    # and float()/bool()/int() of each element give, at a fraction of the per-row cost.
+    s0s = np.asarray(start_step)
+    crossed = np.asarray(ma["crossed"], dtype=bool)
+    cy = np.asarray(ma["crossing_y_m"], dtype=float)
     seeds = {f: field_seed(seed, group.index, f) for f in batch.fields}
+    field_of = [batch.fields[i // n] for i in range(k_all)]
+    cols = {
+        "x0_m": xy0[:, 0].tolist(),
+        "y0_m": xy0[:, 1].tolist(),
+        "started": np.asarray(ma["started"], dtype=bool).tolist(),
+        "t_start_s": np.where(s0s >= 0, t_axis[np.maximum(s0s, 0)], np.nan).tolist(),
+        "crossed": crossed.tolist(),
+        "crossing_y_m": cy.tolist(),
+        "trajectory_length_m": np.asarray(ma["trajectory_length_m"], dtype=float).tolist(),
+        "flight_time_s": np.asarray(ma["flight_time_s"], dtype=float).tolist(),
+        "lateral_deviation": np.asarray(ma["lateral_deviation"], dtype=float).tolist(),
+        "search_time_s": np.asarray(final_counters["search_time_s"], dtype=float).tolist(),
+        "search_cycles": np.asarray(final_counters["search_cycles"], dtype=float).tolist(),
+        "counter_turns": np.asarray(final_counters["counter_turns"], dtype=float).tolist(),
+        "detections": np.asarray(final_counters["detections"]).astype(np.int64).tolist(),
+    }
+    with np.errstate(invalid="ignore"):
+        success = {success_column(r): (crossed & (np.abs(cy) <= r)).tolist() for r in spec.radii_m}
+    names = list(cols) + list(success)
+    values = list(cols.values()) + list(success.values())
     rows = []
-    for i in range(k_all):
-        f = batch.fields[i // n]
-        s0 = int(start_step[i])
-        m = metrics[i]
-        row = {
-            "group": group.index,
-            "field": f,
-            "flier": i % n,
-            "field_seed": seeds[f],
-            "x0_m": float(xy0[i, 0]),
-            "y0_m": float(xy0[i, 1]),
-            "started": bool(m.started),
-            "t_start_s": float(t_axis[s0]) if s0 >= 0 else float("nan"),
-            "crossed": bool(m.crossed),
-            "crossing_y_m": m.crossing_y_m,
-            "trajectory_length_m": m.trajectory_length_m,
-            "flight_time_s": m.flight_time_s,
-            "lateral_deviation": m.lateral_deviation,
-            "search_time_s": float(final_counters["search_time_s"][i]),
-            "search_cycles": float(final_counters["search_cycles"][i]),
-            "counter_turns": float(final_counters["counter_turns"][i]),
-            "detections": int(final_counters["detections"][i]),
-        }
-        for r in spec.radii_m:
-            row[success_column(r)] = bool(m.success(r))
+    for i, vals in enumerate(zip(*values, strict=True)):
+        f = field_of[i]
+        row = {"group": group.index, "field": f, "flier": i % n, "field_seed": seeds[f]}
+        row.update(zip(names, vals, strict=True))
         rows.append(row)
 
     # Sample paths (Fig. 4): the first started fliers of the batch's first field.
