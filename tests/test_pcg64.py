@@ -9,7 +9,7 @@ import pytest
 from sim import _pcg64
 
 
-@pytest.mark.parametrize("n_gen", [1, 2, 3, 5])
+@pytest.mark.parametrize("n_gen", [1, 2, 3, 4, 7, 10])
 def test_normals_drawn_together_are_each_generators_own(n_gen: int) -> None:
     # 300k draws a generator: the ziggurat's slow paths (a rejected wedge, the tail of
     # table entry 0) come up hundreds of times.
