@@ -22,9 +22,7 @@ the reference path.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import mmap
 import threading
 from collections.abc import Callable
 
@@ -377,25 +375,11 @@ def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
     buf = getattr(_TRAJ, "buf", None)
     if buf is None or buf.size < need:
         _TRAJ.buf = None  # the old one is freed before the new one is faulted in
-        buf = _TRAJ.buf = _huge_page_array(need)
+        buf = _TRAJ.buf = np.empty(need)
+        # Touched once, in order (numpy asks the kernel for huge pages for an array this
+        # size): its first touches otherwise fall one step at a time inside the loop.
+        buf.fill(0.0)
     return buf[:need].reshape(n_rows, n_cols, 2)
-
-
-def _huge_page_array(n: int) -> np.ndarray:
-    """``n`` float64 in private memory the kernel may back with 2 MB pages (Linux,
-    transparent huge pages on request): the trajectories are written a step (a few pages) at
-    a time, and with 4 KB pages their first touches and TLB misses cost as much as a batch's
-    own work here. Private, so a forked worker gets its own copy. Touched once, in order."""
-    private = getattr(mmap, "MAP_PRIVATE", None), getattr(mmap, "MAP_ANONYMOUS", None)
-    if None in private:
-        buf = np.empty(n)
-    else:
-        m = mmap.mmap(-1, max(n, 1) * 8, flags=private[0] | private[1])
-        with contextlib.suppress(AttributeError, OSError):
-            m.madvise(mmap.MADV_HUGEPAGE)
-        buf = np.frombuffer(m, dtype=np.float64)
-    buf.fill(0.0)
-    return buf
 
 
 def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
