@@ -315,3 +315,85 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
                 return n, 0
         n += 1
     return n, 1
+
+
+# -- many steps of PuffField.step (the virtual-plume measurement, sim.stats) ----------------
+# lc (int64): first live puff, one past the last, next release index, step, steps to run,
+# next draw, end of the valid draws, puffs retired, next step to sample at (-1: none).
+ADV_PS, ADV_PE, ADV_NR, ADV_STEP, ADV_N, ADV_POS, ADV_END, ADV_RETIRED, ADV_SAMPLE = range(9)
+# lf (float64): time, next retirement, dt, release period, U, meander amplitude and
+# period, fluctuation rms, retirement interval, negligible level / C*, C*.
+(ADV_T, ADV_RETIRE_T, ADV_DT, ADV_PERIOD, ADV_U, ADV_AM, ADV_PM, ADV_RMS, ADV_EVERY, ADV_NEGL, ADV_THR) = (
+    range(11)
+)
+# Statuses: all steps done, a sample is due (before the step), more draws, numpy retires.
+ADV_DONE, ADV_SAMPLED, ADV_DRAWS, ADV_RETIRE = range(4)
+
+
+@_jit
+def advance(pxy, rel_t, lc, lf, g_start, g_hold, g_amp, phase, draws, coef, edges, band):
+    """``PuffField.step`` (per-step fluctuations) ``lc[ADV_N]`` times with the same IEEE
+    operations in the same order: the mean wind as ``WindField.mean`` (numpy's ``sin`` is
+    the scalar one, tested), each field's normals in the order ``WindField.fluctuation``
+    draws them (pre-drawn in ``draws``), the releases of ``_release_until`` and the
+    retirement count of ``sim.retire`` at the same steps (``retire_count``; a count it
+    leaves to numpy returns ``ADV_RETIRE`` with the step done but for its retirement).
+    Returns a status; the state in ``pxy``/``rel_t``/``lc``/``lf`` resumes the run."""
+    n_f = pxy.shape[0]
+    dt = lf[ADV_DT]
+    rms_on = lf[ADV_RMS] > 0
+    while lc[ADV_STEP] < lc[ADV_N]:
+        if lc[ADV_STEP] == lc[ADV_SAMPLE]:
+            return ADV_SAMPLED
+        ps, pe = lc[ADV_PS], lc[ADV_PE]
+        n_p = pe - ps
+        if rms_on and n_p and lc[ADV_POS] + 2 * n_p > lc[ADV_END]:
+            return ADV_DRAWS
+        t = lf[ADV_T]
+        if n_p:
+            pos = lc[ADV_POS]
+            for f in range(n_f):
+                gust = 0.0
+                for g in range(g_start.shape[1] - 1, -1, -1):
+                    if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
+                        gust = g_amp[f, g]
+                        break
+                u = lf[ADV_U] + gust
+                v = lf[ADV_AM] * math.sin(2 * math.pi * t / lf[ADV_PM] + phase[f])
+                for j in range(n_p):
+                    du = draws[f, pos + 2 * j] if rms_on else 0.0
+                    dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
+                    pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
+                    pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+            if rms_on:
+                lc[ADV_POS] = pos + 2 * n_p
+        t = t + dt
+        lf[ADV_T] = t
+        period = lf[ADV_PERIOD]
+        last = math.floor(t / period + 1e-9)
+        nr = lc[ADV_NR]
+        if last >= nr:
+            for a in range(last + 1 - nr):
+                rel_t[pe + a] = (nr + a) * period
+                for f in range(n_f):
+                    pxy[f, pe + a, 0] = 0.0
+                    pxy[f, pe + a, 1] = 0.0
+            pe += last + 1 - nr
+            lc[ADV_PE] = pe
+            lc[ADV_NR] = last + 1
+        lc[ADV_STEP] += 1
+        if t + 1e-9 >= lf[ADV_RETIRE_T]:
+            lf[ADV_RETIRE_T] = t + lf[ADV_EVERY]
+            n_p = pe - ps
+            if n_p - 1 > 0:
+                x = np.empty((n_f, n_p))
+                for f in range(n_f):
+                    for j in range(n_p):
+                        x[f, j] = pxy[f, ps + j, 0]
+                coef[8] = n_p * lf[ADV_NEGL] * lf[ADV_THR]
+                n, settled = retire_count(x, rel_t[ps:pe], t, coef, edges, n_p - 1, band)
+                if not settled:
+                    return ADV_RETIRE
+                lc[ADV_PS] = ps + n
+                lc[ADV_RETIRED] += n
+    return ADV_DONE

@@ -33,6 +33,7 @@ processes forked after :func:`set_backend` inherit the choice; spawned ones read
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from typing import Any
@@ -202,6 +203,22 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
         )
         c.normal_fill(np.random.default_rng(0), 1.0, np.empty(1))
         c.retire_count(np.zeros((1, 2)), np.zeros(2), 1.0, np.ones(10), np.linspace(-1.0, 1.0, 3), 1, 1e-12)
+        # And the puffs' many-step run (no step to take: it only loads).
+        two = np.zeros((1, 1))
+        c.advance(
+            np.zeros((1, 1, 2)),
+            np.zeros(1),
+            np.zeros(9, dtype=np.int64),
+            np.ones(11),
+            two,
+            two,
+            two,
+            np.zeros(1),
+            two,
+            np.ones(10),
+            np.linspace(-1.0, 1.0, 3),
+            1e-12,
+        )
     return _jitted
 
 
@@ -348,3 +365,114 @@ def retire_bound(
             float(stop_above),
         )
     )
+
+
+# Normals per field drawn ahead by advance_puffs, in steps of the live puffs.
+_ADVANCE_DRAW_STEPS = 200
+
+
+def advance_puffs(field: Any, dt_s: float, n_steps: int, samples: list[int], retiring: tuple) -> list[Any]:
+    """``sim.plume.PuffField.run`` compiled (per-step fluctuations): ``n_steps`` of its
+    ``step`` in ``sim._compiled.advance``, which returns here for a sample (a frozen view
+    of the field, synced), more normals (drawn ahead in blocks: a Generator's normals do not
+    depend on how many are asked at a time) or a retirement count numpy must decide
+    (``field.n_retirable``). ``retiring``: ``sim.retire``'s coefficients, cell edges and
+    close-call band, the negligible level over C*, and the retirement interval, s."""
+    _compiled()
+    from sim import _compiled as c
+
+    coef, edges, band, negligible, every_s = retiring
+    wind = field.wind
+    n_f, n_p0 = field.n_fields, field.n_puffs
+    period = field.params.release_period_s
+    # Room for every puff released by the end (t_s is accumulated: a margin of two).
+    last = math.floor((field.t_s + n_steps * dt_s) / period + 1e-9)
+    cap = n_p0 + max(0, last + 3 - field._next_release)
+    pxy = np.zeros((n_f, cap, 2))
+    rel_t = np.zeros(cap)
+    pxy[:, :n_p0] = field.xy
+    rel_t[:n_p0] = field.release_t_s
+    lc = np.zeros(9, dtype=np.int64)
+    lc[c.ADV_PE], lc[c.ADV_NR], lc[c.ADV_N] = n_p0, field._next_release, n_steps
+    todo = [k for k in samples if 0 <= k < n_steps][::-1]
+    lc[c.ADV_SAMPLE] = todo.pop() if todo else -1
+    rms = wind.params.fluctuation_rms_m_s
+    wp = wind.params
+    lf = np.array(
+        [
+            field.t_s,
+            field._next_retire_s,
+            dt_s,
+            period,
+            wp.mean_speed_m_s,
+            wp.meander_amplitude_m_s,
+            wp.meander_period_s,
+            rms,
+            every_s,
+            negligible,
+            field.threshold,
+        ]
+    )
+    coef = np.array(coef, dtype=np.float64)
+    draws = np.empty((n_f, 0))
+    saved: list[dict] = []
+    filled = 0
+
+    def sync() -> None:
+        ps, pe = int(lc[c.ADV_PS]), int(lc[c.ADV_PE])
+        field.t_s = float(lf[c.ADV_T])
+        field.release_t_s = rel_t[ps:pe].copy()
+        field.xy = pxy[:, ps:pe].copy()
+        field._next_release = int(lc[c.ADV_NR])
+        field._next_retire_s = float(lf[c.ADV_RETIRE_T])
+        field.n_retired += int(lc[c.ADV_RETIRED])
+        lc[c.ADV_RETIRED] = 0
+
+    views = []
+    while True:
+        status = c.advance(
+            pxy,
+            rel_t,
+            lc,
+            lf,
+            wind.gust_start_s,
+            wind.gust_hold_s,
+            wind.gust_amplitude_m_s,
+            wind.meander_phase,
+            draws,
+            coef,
+            edges,
+            band,
+        )
+        if status == c.ADV_DONE:
+            break
+        sync()
+        if status == c.ADV_SAMPLED:
+            views.append(field.frozen_view())
+            lc[c.ADV_SAMPLE] = todo.pop() if todo else -1
+        elif status == c.ADV_RETIRE:
+            k = field.n_retirable()
+            lc[c.ADV_PS] += k
+            lc[c.ADV_RETIRED] += k
+        else:  # more normals: the unused ones first, then each generator's next ones
+            pos, end = int(lc[c.ADV_POS]), int(lc[c.ADV_END])
+            left = end - pos
+            filled = max(2 * int(lc[c.ADV_PE] - lc[c.ADV_PS]) * _ADVANCE_DRAW_STEPS, _COMPILED_DRAWS_MIN)
+            new = np.empty((n_f, left + filled))
+            new[:, :left] = draws[:, pos:end]
+            saved = [rng.bit_generator.state for rng in wind.rngs]
+            for f, rng in enumerate(wind.rngs):
+                normal_fill(rng, rms, new[f, left:])
+            draws = new
+            lc[c.ADV_POS], lc[c.ADV_END] = 0, left + filled
+    sync()
+    # The puffs' per-step PointWind holds no samples, only their count.
+    field._wind_at_puffs.keep(slice(0, 0))
+    field._wind_at_puffs.add(field.n_puffs)
+    unused = int(lc[c.ADV_END] - lc[c.ADV_POS])
+    if unused:
+        # Leave each generator where the steps would have: redraw only the normals used.
+        for rng, st in zip(wind.rngs, saved, strict=True):
+            rng.bit_generator.state = st
+            rng.normal(0.0, rms, filled - unused)
+    return views

@@ -262,6 +262,40 @@ class PuffField:
             self._next_retire_s = self.t_s + _RETIRE_EVERY_S
             self._drop_oldest(self.n_retirable())
 
+    def run(self, dt_s: float, n_steps: int, sample_steps: range = range(0)) -> list[PuffField]:
+        """``n_steps`` calls of :meth:`step` (``dt_s``), bit for bit and to the same state (the
+        wind's generators included), and the :meth:`frozen_view` taken before each step of
+        ``sample_steps``. Compiled (``sim._compiled.advance``) for per-step fluctuations:
+        the per-call overhead of thousands of small steps is most of their cost."""
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        samples = set(sample_steps)
+        if kernels.backend() != "compiled" or fluctuation_hold_s(self.params) is not None:
+            views = []
+            for k in range(n_steps):
+                if k in samples:
+                    views.append(self.frozen_view())
+                self.step(dt_s)
+            return views
+        prm = self.params
+        # sim.retire's coefficients for the compiled count (the floor, per count, is filled in).
+        coef = np.array(
+            [
+                self.a_h,
+                self.a_z,
+                prm.growth_exponent_h,
+                prm.growth_exponent_z,
+                prm.puff_mass,
+                _NORM,
+                _NEGLIGIBLE * self.threshold,
+                _RETIRE_MARGIN * self.threshold,
+                0.0,
+                self._growth_power(),
+            ]
+        )
+        retiring = (coef, retire._edges(_RETIRE_CELLS), retire._CLOSE_CALL, _NEGLIGIBLE, _RETIRE_EVERY_S)
+        return kernels.advance_puffs(self, float(dt_s), int(n_steps), sorted(samples), retiring)
+
     # -- retirement (module docstring) ---------------------------------------------------
     def _drop_oldest(self, k: int) -> None:
         """Drop the ``k`` oldest puffs (ages are sorted, oldest first)."""

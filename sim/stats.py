@@ -157,17 +157,18 @@ def measure_virtual_plume(
     pts = np.broadcast_to(np.stack([gx.ravel(), gy.ravel()], axis=1), (field.n_fields, gx.size, 2))
     pts = np.ascontiguousarray(pts)
 
-    if _fast_path(field):
-        kernels.warm_up()  # before the spin-up, whose retirements then use them too
     n_spin = int(round(spin_up_s / dt_s))
-    for _ in range(n_spin):
-        field.step(dt_s)
     n_steps = int(round(duration_s / dt_s))
     stride = max(1, int(round(every / dt_s)))
     thr = float(threshold)
     if _fast_path(field):
-        mean, samples = _mean_fast(field, n_steps, stride, dt_s, xs, ys, z_m, thr)
+        kernels.warm_up()  # before the spin-up, whose retirements then use them too
+        # The spin-up and the averaging in one run (the same steps), keeping each sample.
+        views = field.run(dt_s, n_spin + n_steps, range(n_spin, n_spin + n_steps, stride))
+        mean, samples = _mean_fast(field, views, xs, ys, z_m, thr)
     else:
+        for _ in range(n_spin):
+            field.step(dt_s)
         total = np.zeros(gx.size)
         samples = 0
         for k in range(n_steps):
@@ -194,12 +195,12 @@ def measure_virtual_plume(
 def _fast_path(field: PlumeField) -> bool:
     """A puff field (``sim.plume.PuffField``) with the compiled kernel: the measurement is
     then decided on a compiled approximation and the exact sum only where it matters."""
-    need = ("frozen_view", "puff_terms", "concentration_same_points")
+    need = ("run", "frozen_view", "puff_terms", "concentration_same_points")
     return kernels.backend() == "compiled" and all(hasattr(field, n) for n in need)
 
 
 def _mean_fast(
-    field: Any, n_steps: int, stride: int, dt_s: float, xs: np.ndarray, ys: np.ndarray, z_m: float, thr: float
+    field: Any, views: list[Any], xs: np.ndarray, ys: np.ndarray, z_m: float, thr: float
 ) -> tuple[np.ndarray, int]:
     """The mean the reference loop gives, bit for bit where the isoline depends on it.
 
@@ -216,19 +217,14 @@ def _mean_fast(
     returned mean is the reference's at those stations and the approximation elsewhere.
     """
     approx = np.zeros((xs.size, ys.size))
-    views = []
     dz = float(z_m) - float(getattr(getattr(field, "params", None), "source_height_m", 0.0))
-    for k in range(n_steps):
-        if k % stride == 0:
-            v = field.frozen_view()
-            views.append(v)
-            if v.n_puffs:
-                amp, ih, iz = v.puff_terms()
-                rc = kernels.cutoff_radii(amp, ih, thr * _FLOOR_OF_BAND * _DECIDE_BAND / v.n_puffs)
-                kernels.grid_concentration_add(
-                    v.xy[:, :, 0], v.xy[:, :, 1], amp, ih, dz * dz * iz, rc, xs, ys, approx
-                )
-        field.step(dt_s)
+    for v in views:
+        if v.n_puffs:
+            amp, ih, iz = v.puff_terms()
+            rc = kernels.cutoff_radii(amp, ih, thr * _FLOOR_OF_BAND * _DECIDE_BAND / v.n_puffs)
+            kernels.grid_concentration_add(
+                v.xy[:, :, 0], v.xy[:, :, 1], amp, ih, dz * dz * iz, rc, xs, ys, approx
+            )
     samples = len(views) * field.n_fields
     mean = approx / samples
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
