@@ -262,38 +262,6 @@ def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None
         out[:] = rng.normal(0.0, scale, out.size)
 
 
-def grid_concentration_add(
-    px: np.ndarray,
-    py: np.ndarray,
-    amp: np.ndarray,
-    ih: np.ndarray,
-    zterm: np.ndarray,
-    rc: np.ndarray,
-    xs: np.ndarray,
-    ys: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """Add to ``out`` (nx, ny) the concentration of every field (summed over fields) at the
-    stations ``xs`` x ``ys`` (m, increasing ``ys``): puffs (F, P) centres ``px``, ``py``, per
-    puff ``amp``, ``ih``, ``zterm`` = dz^2 iz and cut-off radius ``rc`` (P,). Each puff is
-    summed only at the stations within ``rc`` of it (a term beyond is below the cut-off
-    floor), with the scalar ``exp``: equal to the dense sum to rounding plus ``P * floor``
-    (the virtual-plume measurement, ``sim.stats``, decides by it only far from its threshold)."""
-    if px.shape[1] == 0:
-        return
-    _compiled()[2](
-        np.ascontiguousarray(px, dtype=np.float64),
-        np.ascontiguousarray(py, dtype=np.float64),
-        np.ascontiguousarray(amp, dtype=np.float64),
-        np.ascontiguousarray(ih, dtype=np.float64),
-        np.ascontiguousarray(zterm, dtype=np.float64),
-        np.ascontiguousarray(rc, dtype=np.float64),
-        np.ascontiguousarray(xs, dtype=np.float64),
-        np.ascontiguousarray(ys, dtype=np.float64),
-        out,
-    )
-
-
 # -- the dense sum, replicated --------------------------------------------------------------
 # exp(-760) ~ 1e-330 is a millionth of half the smallest denormal: it rounds to 0.
 _EXP_ZERO = 760.0

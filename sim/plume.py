@@ -328,10 +328,13 @@ class PuffField:
     # -- observation -------------------------------------------------------------------
     def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per puff: peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2), shapes (P,)."""
-        age = self.age_s
+        return self.terms_at(self.age_s)
+
+    def terms_at(self, age_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_terms` of puffs of ages ``age_s`` (elementwise: any stack of ages)."""
         # A puff released at this very instant has no extent yet; it is a point and
         # contributes nothing off its centre. Give it the smallest positive age.
-        age = np.maximum(age, 1e-9)
+        age = np.maximum(age_s, 1e-9)
         sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, age)
         amp = self.params.puff_mass / (_NORM * sh * sh * sz)
         return amp, 0.5 / (sh * sh), 0.5 / (sz * sz)

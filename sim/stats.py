@@ -195,7 +195,7 @@ def measure_virtual_plume(
 def _fast_path(field: PlumeField) -> bool:
     """A puff field (``sim.plume.PuffField``) with the compiled kernel: the measurement is
     then decided on a compiled approximation and the exact sum only where it matters."""
-    need = ("run", "frozen_view", "puff_terms", "concentration_same_points")
+    need = ("run", "frozen_view", "terms_at", "concentration_same_points")
     return kernels.backend() == "compiled" and all(hasattr(field, n) for n in need)
 
 
@@ -205,27 +205,31 @@ def _mean_fast(
     """The mean the reference loop gives, bit for bit where the isoline depends on it.
 
     The reference sums every puff at every station (``field.concentration``) at every
-    sample. Here each sample's puffs are kept (a frozen view: ``PuffField.frozen_view``)
-    and summed on the grid only near each puff (``sim.kernels.grid_concentration_add``):
-    that mean differs from the reference's by far less than ``_DECIDE_BAND`` (rounding,
-    ~1e-13 relative, plus the omitted terms, below ``1e-3`` of the band), so a station
-    outside the band is on the same side of the threshold in both. The isoline then depends
-    on the sides and on the exact values at the stations beside each outermost crossing (and
-    inside the band): those are recomputed with the reference's own arithmetic
-    (``field.concentration`` of every kept sample, summed over fields, accumulated in the
-    same order), which gives a station the same bits whatever other stations are asked. The
-    returned mean is the reference's at those stations and the approximation elsewhere.
+    sample. Here each sample's puffs are kept (``views``, frozen: ``PuffField.run``) and
+    summed on the grid only near each puff (``sim.kernels.grid_concentration_add``): that
+    mean differs from the reference's by far less than ``_DECIDE_BAND`` (rounding, ~1e-13
+    relative, plus the omitted terms, below ``1e-3`` of the band), so a station outside the
+    band is on the same side of the threshold in both. The isoline then depends on the sides
+    and on the exact values at the stations beside each outermost crossing (and inside the
+    band): those are recomputed with the reference's own arithmetic (:func:`_exact_mean`),
+    which gives a station the same bits whatever other stations are asked. The returned
+    mean is the reference's at those stations and the approximation elsewhere.
     """
+    n_f = field.n_fields
+    n_p = np.array([v.n_puffs for v in views], dtype=np.int64)
+    toff = np.concatenate([[0], np.cumsum(n_p)])
+    # Every sample's puffs stacked: ages and terms (elementwise, so each sample's bits).
+    age = np.concatenate([np.empty(0)] + [v.t_s - v.release_t_s for v in views])
+    amp, ih, iz = field.terms_at(age)
+    px = np.concatenate([np.empty(0)] + [v.xy[:, :, 0].ravel() for v in views])
+    py = np.concatenate([np.empty(0)] + [v.xy[:, :, 1].ravel() for v in views])
+    stack = (px, py, toff, amp, ih, iz, n_f)
     approx = np.zeros((xs.size, ys.size))
-    dz = float(z_m) - float(getattr(getattr(field, "params", None), "source_height_m", 0.0))
-    for v in views:
-        if v.n_puffs:
-            amp, ih, iz = v.puff_terms()
-            rc = kernels.cutoff_radii(amp, ih, thr * _FLOOR_OF_BAND * _DECIDE_BAND / v.n_puffs)
-            kernels.grid_concentration_add(
-                v.xy[:, :, 0], v.xy[:, :, 1], amp, ih, dz * dz * iz, rc, xs, ys, approx
-            )
-    samples = len(views) * field.n_fields
+    dz = float(z_m) - float(field.params.source_height_m)
+    floor = np.repeat(thr * _FLOOR_OF_BAND * _DECIDE_BAND / np.maximum(n_p, 1), n_p)
+    rc = kernels.cutoff_radii(amp, ih, floor)
+    grid_concentration_add(px, py, toff, amp, ih, dz * dz * iz, rc, xs, ys, approx)
+    samples = len(views) * n_f
     mean = approx / samples
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
     stations = np.stack([gx.ravel(), gy.ravel()], axis=1)
@@ -234,7 +238,7 @@ def _mean_fast(
     while True:
         missing = sorted(need - exact.keys())
         if missing:
-            vals = _exact_mean(views, stations[missing], z_m, samples)
+            vals = _exact_mean(field, views, stack, stations[missing], z_m, samples)
             exact.update(zip(missing, vals.tolist(), strict=True))
             flat = mean.reshape(-1)
             flat[missing] = vals
@@ -244,12 +248,127 @@ def _mean_fast(
         need |= beside
 
 
-def _exact_mean(views: list[Any], q: np.ndarray, z_m: float, samples: int) -> np.ndarray:
+def _exact_mean(
+    field: Any, views: list[Any], stack: tuple, q: np.ndarray, z_m: float, samples: int
+) -> np.ndarray:
+    """The reference loop's mean at stations ``q`` (m, 2) over the kept samples, bit for bit
+    as :func:`_exact_mean_reference`: each sample's dense sum (``stacked_concentration``,
+    every sample at once), the sums within the exact band redone exactly (as
+    ``PuffField.concentration_same_points``), then summed over fields and samples in order."""
+    from sim.plume import reference_concentration
+
+    px, py, toff, amp, ih, iz, n_f = stack
+    dz = float(z_m) - field.params.source_height_m
+    c = stacked_concentration(px, py, toff, amp, ih, iz, n_f, q, dz)
+    for s, f, i in zip(*np.nonzero(field._near_threshold(c)), strict=True):
+        c[s, f, i] = reference_concentration(views[s], int(f), q[i], float(z_m))
+    total = np.zeros(q.shape[0])
+    for per_field in c:
+        total += per_field.sum(axis=0)
+    return total / samples
+
+
+def _exact_mean_reference(views: list[Any], q: np.ndarray, z_m: float, samples: int) -> np.ndarray:
     """The reference loop's mean at stations ``q`` (m, 2) over the kept samples."""
     total = np.zeros(q.shape[0])
     for v in views:
         total += v.concentration_same_points(q, z_m).sum(axis=0)
     return total / samples
+
+
+def grid_concentration_add(
+    px: np.ndarray,
+    py: np.ndarray,
+    toff: np.ndarray,
+    amp: np.ndarray,
+    ih: np.ndarray,
+    zterm: np.ndarray,
+    rc: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Add to ``out`` (nx, ny) the concentration of every field of every sample (summed) at
+    the stations ``xs`` x ``ys`` (m, increasing). Samples are stacked: sample ``s``'s puffs
+    are ``toff[s]:toff[s + 1]`` of the per-puff ``amp``, ``ih``, ``zterm`` = dz^2 iz and
+    cut-off radius ``rc``, and its centres (F, P_s) are ``px``/``py`` flattened field-major
+    from ``F * toff[s]``. Each puff is summed only at the stations within ``rc`` of it (a
+    term beyond is below the cut-off floor), with the scalar ``exp``, separated in x and y:
+    equal to the dense sum to rounding plus ``P * floor`` (the virtual-plume measurement,
+    ``sim.stats``, decides by it only far from its threshold)."""
+    if px.size == 0:
+        return
+    kernels._compiled()[2](
+        np.ascontiguousarray(px, dtype=np.float64),
+        np.ascontiguousarray(py, dtype=np.float64),
+        np.ascontiguousarray(toff, dtype=np.int64),
+        np.ascontiguousarray(amp, dtype=np.float64),
+        np.ascontiguousarray(ih, dtype=np.float64),
+        np.ascontiguousarray(zterm, dtype=np.float64),
+        np.ascontiguousarray(rc, dtype=np.float64),
+        np.ascontiguousarray(xs, dtype=np.float64),
+        np.ascontiguousarray(ys, dtype=np.float64),
+        out,
+    )
+
+
+# exp(-x) for x above this is below the smallest normal double, 2^-1022 (exp(-708.4)).
+_EXP_TINY = 709.0
+_SMALLEST_NORMAL = 2.0**-1022
+# Exponents per chunk of stacked_concentration (bounds its temporaries).
+_STACK_CHUNK = 1 << 17
+
+
+def stacked_concentration(
+    px: np.ndarray,
+    py: np.ndarray,
+    toff: np.ndarray,
+    amp: np.ndarray,
+    ih: np.ndarray,
+    iz: np.ndarray,
+    n_f: int,
+    q: np.ndarray,
+    dz_m: float,
+) -> np.ndarray:
+    """:func:`dense_concentration` of every sample stacked as in :func:`grid_concentration_add`
+    at the same points ``q`` (m, 2), bit for bit: (S, F, m). A few calls for all samples
+    instead of a few per sample."""
+    from sim import _compiled as c
+
+    kernels._compiled()
+    n_s, m = toff.size - 1, q.shape[0]
+    out = np.zeros((n_s, n_f, m))
+    if m == 0 or n_s == 0:
+        return out
+    qx = np.ascontiguousarray(q[:, 0], dtype=np.float64)
+    qy = np.ascontiguousarray(q[:, 1], dtype=np.float64)
+    s0 = 0
+    while s0 < n_s:
+        s1 = s0 + 1
+        while s1 < n_s and n_f * m * (toff[s1 + 1] - toff[s0]) <= _STACK_CHUNK:
+            s1 += 1
+        # As dense_concentration: exp(-x) is exactly 0 from x = _EXP_ZERO on (and slow there),
+        # so only the others are kept (most: puffs far from the point), exponentiated by numpy.
+        start, expo, puff = c.stacked_exponents(
+            px, py, toff, ih, iz, n_f, qx, qy, float(dz_m), s0, s1, kernels._EXP_ZERO
+        )
+        # numpy's exp is ~100x slower where its result is denormal (x > _EXP_TINY): those terms
+        # are first bounded, in [0, 2^-1022], and computed only for rows the bound leaves open.
+        tiny = expo > _EXP_TINY
+        lo = np.zeros_like(expo)
+        lo[~tiny] = np.exp(-expo[~tiny])
+        hi = lo.copy()
+        hi[tiny] = _SMALLEST_NORMAL
+        rows, apart = c.stacked_row_sums(start, lo, hi, puff, toff, amp, n_f, m, s0, s1)
+        if apart.any():
+            per_row = np.repeat(apart.reshape(-1), np.diff(start))
+            redo = tiny & per_row
+            lo[redo] = np.exp(-expo[redo])
+            again, _ = c.stacked_row_sums(start, lo, lo, puff, toff, amp, n_f, m, s0, s1)
+            rows[apart] = again[apart]
+        out[s0:s1] = rows
+        s0 = s1
+    return out
 
 
 def _beside_crossings(mean: np.ndarray, thr: float) -> set[int]:
