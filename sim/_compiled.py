@@ -308,34 +308,54 @@ def pairwise_sum(a, s, n):
 
 
 @_jit
-def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, stop_above):
-    """``sim.retire._total_below``'s bound (its largest cell over fields), with the scalar
-    ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps each). The
-    first cell found above ``stop_above`` is returned at once (that already decides)."""
-    n_f, n_p = xs.shape
+def _power(x, p):
+    # x ** p, its cube when p is 3 (B_z = B_h): within 2 ulps of pow, and 10x faster.
+    if p == 3.0:
+        return x * x * x
+    return x**p
+
+
+@_jit
+def retire_bound(x, n, w, max_reach, edges, amp, sh, p, floor, stop_above):
+    """``sim.retire._total_below``'s bound for puff ``n`` (its largest cell over fields), with
+    the scalar ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps
+    each, in whatever order: here each field's window in index order, gathered by a scan,
+    which costs less than sorting the puffs). The first cell found above ``stop_above`` is
+    returned at once (that already decides)."""
+    n_f, n_p = x.shape
     n_cells = edges.size - 1
     sqp = math.sqrt(p)
     e_half = math.exp(-p / 2)
     best = -np.inf
+    gx = np.empty(n_p)
+    gamp = np.empty(n_p)
+    gsh = np.empty(n_p)
     for f in range(n_f):
-        lo = np.searchsorted(xs[f], xj[f] - w - max_reach, side="left")
-        hi = np.searchsorted(xs[f], xj[f] + w + max_reach, side="right")
+        xj = x[f, n]
+        # The puffs within w + max_reach in x (as the reference's two searchsorted).
+        lo_x = xj - w - max_reach
+        hi_x = xj + w + max_reach
+        k = 0
+        for j in range(n_p):
+            if lo_x <= x[f, j] and x[f, j] <= hi_x:
+                gx[k] = x[f, j]
+                gamp[k] = amp[j]
+                gsh[k] = sh[j]
+                k += 1
         for cc in range(n_cells):
             # From the puff's own cell outwards: the largest cells come first.
             c = (n_cells // 2 + (cc + 1) // 2 * (1 if cc % 2 else -1)) % n_cells
-            c_lo = xj[f] + w * edges[c]
-            c_hi = xj[f] + w * edges[c + 1]
+            c_lo = xj + w * edges[c]
+            c_hi = xj + w * edges[c + 1]
             b = 0.0
-            for a in range(lo, hi):
-                j = order[f, a]
-                px = xs[f, a]
-                d = max(0.0, max(c_lo - px, px - c_hi))
+            for a in range(k):
+                d = max(0.0, max(c_lo - gx[a], gx[a] - c_hi))
                 s_star = d / sqp
-                if s_star <= sh[j]:
-                    q = d / sh[j]
-                    b += amp[j] * math.exp(-0.5 * (q * q))
+                if s_star <= gsh[a]:
+                    q = d / gsh[a]
+                    b += gamp[a] * math.exp(-0.5 * (q * q))
                 else:
-                    b += amp[j] * (sh[j] / max(s_star, sh[j])) ** p * e_half
+                    b += gamp[a] * _power(gsh[a] / s_star, p) * e_half
             b += floor
             if b > best:
                 best = b
@@ -361,7 +381,7 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
     is left undecided: the count stops there with ``settled`` 0, and numpy decides from that
     puff on. ``coef``: a_h, a_z, B_h, B_z, puff mass, (2 pi)^1.5, the negligible level,
     the margin level, the floor and the growth power ``p``."""
-    n_f, n_p = x.shape
+    n_p = x.shape[1]
     a_h, a_z, bh, bz, mass, norm = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
     negl, lim, floor, p = coef[6], coef[7], coef[8], coef[9]
     amp = np.empty(n_p)
@@ -370,21 +390,15 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
     max_reach = 0.0
     for j in range(n_p):
         age = max(t - rel_t[j], 1e-9)
-        s_h = a_h * age**bh
-        s_z = a_z * age**bz
+        # pow(age, 1) is age (pow is within 0.52 ulp of the exact power), skipped.
+        s_h = a_h * (age if bh == 1.0 else age**bh)
+        s_z = a_z * (age if bz == 1.0 else age**bz)
         amp[j] = mass / (norm * s_h * s_h * s_z)
         ih = 0.5 / (s_h * s_h)
         sh[j] = math.sqrt(0.5 / ih)
         lg = math.log(amp[j] / negl)
         reach[j] = sh[j] * math.sqrt(2.0 * max(lg, 0.0))
         max_reach = max(max_reach, reach[j])
-    order = np.empty((n_f, n_p), dtype=np.int64)
-    xs = np.empty((n_f, n_p))
-    for f in range(n_f):
-        order[f] = np.argsort(x[f], kind="mergesort")
-        for a in range(n_p):
-            xs[f, a] = x[f, order[f, a]]
-    xj = np.empty(n_f)
     n = 0
     while n < limit:
         if abs(amp[n] - lim) <= band * lim or abs(amp[n] - negl) <= band * negl:
@@ -393,10 +407,8 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
             return n, 1
         w = reach[n]
         if w > 0:
-            for f in range(n_f):
-                xj[f] = x[f, n]
             hi_band = lim * (1 + 1e-9)
-            b = retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, hi_band)
+            b = retire_bound(x, n, w, max_reach, edges, amp, sh, p, floor, hi_band)
             if b > hi_band:
                 return n, 1
             if not b < lim * (1 - 1e-9):

@@ -187,20 +187,7 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
         )
         # Load the retirement bound now too: a PuffField first needs it only once its oldest
         # puffs fade (a minute in), and loading it then would stall the process that long.
-        one = np.ones((1, 1))
-        c.retire_bound(
-            one,
-            np.zeros((1, 1), dtype=np.int64),
-            np.ones(1),
-            1.0,
-            1.0,
-            np.ones(2),
-            np.ones(1),
-            np.ones(1),
-            3.0,
-            0.0,
-            0.0,
-        )
+        c.retire_bound(np.ones((1, 1)), 0, 1.0, 1.0, np.ones(2), np.ones(1), np.ones(1), 3.0, 0.0, 0.0)
         c.normal_fill(np.random.default_rng(0), 1.0, np.empty(1))
         c.retire_count(np.zeros((1, 2)), np.zeros(2), 1.0, np.ones(10), np.linspace(-1.0, 1.0, 3), 1, 1e-12)
         # And the puffs' many-step run (no step to take: it only loads).
@@ -303,9 +290,8 @@ def dense_concentration(
 
 
 def retire_bound(
-    xs: np.ndarray,
-    order: np.ndarray,
-    xj: np.ndarray,
+    x: np.ndarray,
+    n: int,
     w: float,
     max_reach: float,
     edges: np.ndarray,
@@ -315,14 +301,14 @@ def retire_bound(
     floor: float,
     stop_above: float = np.inf,
 ) -> float:
-    """The retirement bound of ``sim.retire`` (largest over fields and cells), compiled: equal
-    to numpy's to ~1e-13 relative, so it decides except within a band of the margin; once a
-    cell is above ``stop_above`` that cell's bound is returned."""
+    """The retirement bound of ``sim.retire`` for puff ``n`` (largest over fields and cells;
+    ``x`` the puffs' x (F, P)), compiled: equal to numpy's to ~1e-13 relative, so it decides
+    except within a band of the margin; once a cell is above ``stop_above`` that cell's
+    bound is returned."""
     return float(
         _compiled()[5](
-            np.ascontiguousarray(xs, dtype=np.float64),
-            np.ascontiguousarray(order, dtype=np.int64),
-            np.ascontiguousarray(xj, dtype=np.float64),
+            np.ascontiguousarray(x, dtype=np.float64),
+            int(n),
             float(w),
             float(max_reach),
             np.ascontiguousarray(edges, dtype=np.float64),

@@ -105,7 +105,7 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
             xj = field.xy[:, n, 0]
             if compiled:
                 hi_band = lim * (1 + _DECIDE_BAND)
-                b = kernels.retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, hi_band)
+                b = kernels.retire_bound(x, n, w, max_reach, edges, amp, sh, p, floor, hi_band)
                 if b < lim * (1 - _DECIDE_BAND):
                     below = True
                 elif b > hi_band:
