@@ -178,7 +178,6 @@ def _compiled() -> tuple[Callable[..., Any], ...]:
         _jitted = (
             c.window_terms,
             c.segment_sums,
-            c.grid_add,
             c.dense_exponents,
             c.scaled_row_sums,
             c.retire_bound,
@@ -222,7 +221,7 @@ def retire_count(
     times: (n, settled). Not settled: a decision at puff ``n`` lay within ``band`` of its
     margin, where the scalar functions might not give numpy's answer; numpy decides from
     there (every earlier decision was clear of its margin, so numpy's too)."""
-    n, settled = _compiled()[7](
+    n, settled = _compiled()[6](
         np.ascontiguousarray(x, dtype=np.float64),
         np.ascontiguousarray(release_t_s, dtype=np.float64),
         float(t_s),
@@ -244,7 +243,7 @@ def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None
     else numpy's own call."""
     # Passing a Generator to compiled code costs ~20 us a call: numpy is faster below this.
     if _backend == "compiled" and _jitted and out.size >= _COMPILED_DRAWS_MIN:
-        _jitted[6](rng, float(scale), out)
+        _jitted[5](rng, float(scale), out)
     else:
         out[:] = rng.normal(0.0, scale, out.size)
 
@@ -272,7 +271,7 @@ def dense_concentration(
     if n_p == 0 or m == 0:
         return np.zeros((n_f, m))
     c = _compiled()
-    expo = c[3](
+    expo = c[2](
         np.ascontiguousarray(px, dtype=np.float64),
         np.ascontiguousarray(py, dtype=np.float64),
         np.ascontiguousarray(ih, dtype=np.float64),
@@ -286,7 +285,7 @@ def dense_concentration(
     e = np.zeros_like(expo)
     live = expo < _EXP_ZERO
     e[live] = np.exp(-expo[live])
-    return c[4](e, np.ascontiguousarray(amp, dtype=np.float64))
+    return c[3](e, np.ascontiguousarray(amp, dtype=np.float64))
 
 
 def retire_bound(
@@ -306,7 +305,7 @@ def retire_bound(
     except within a band of the margin; once a cell is above ``stop_above`` that cell's
     bound is returned."""
     return float(
-        _compiled()[5](
+        _compiled()[4](
             np.ascontiguousarray(x, dtype=np.float64),
             int(n),
             float(w),

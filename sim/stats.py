@@ -298,7 +298,10 @@ def grid_concentration_add(
     ``sim.stats``, decides by it only far from its threshold)."""
     if px.size == 0:
         return
-    kernels._compiled()[2](
+    from sim import _measure_kernels as c
+
+    kernels._compiled()
+    c.grid_add(
         np.ascontiguousarray(px, dtype=np.float64),
         np.ascontiguousarray(py, dtype=np.float64),
         np.ascontiguousarray(toff, dtype=np.int64),
@@ -333,7 +336,7 @@ def stacked_concentration(
     """:func:`dense_concentration` of every sample stacked as in :func:`grid_concentration_add`
     at the same points ``q`` (m, 2), bit for bit: (S, F, m). A few calls for all samples
     instead of a few per sample."""
-    from sim import _compiled as c
+    from sim import _measure_kernels as c
 
     kernels._compiled()
     n_s, m = toff.size - 1, q.shape[0]

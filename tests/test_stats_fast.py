@@ -75,7 +75,7 @@ def test_exact_mean_resolves_rows_the_bound_leaves_open(
     monkeypatch.setattr(stats, "_EXP_TINY", 20.0)
     monkeypatch.setattr(stats, "_SMALLEST_NORMAL", float(np.exp(-20.0)))
 
-    from sim import _compiled as c
+    from sim import _measure_kernels as c
 
     sums = c.stacked_row_sums
 
