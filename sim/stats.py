@@ -293,14 +293,22 @@ def grid_concentration_add(
     are ``toff[s]:toff[s + 1]`` of the per-puff ``amp``, ``ih``, ``zterm`` = dz^2 iz and
     cut-off radius ``rc``, and its centres (F, P_s) are ``px``/``py`` flattened field-major
     from ``F * toff[s]``. Each puff is summed only at the stations within ``rc`` of it (a
-    term beyond is below the cut-off floor), with the scalar ``exp``, separated in x and y:
-    equal to the dense sum to rounding plus ``P * floor`` (the virtual-plume measurement,
-    ``sim.stats``, decides by it only far from its threshold)."""
+    term beyond is below the cut-off floor), with the scalar ``exp``, separated in x and y
+    (along a uniform y row by a recurrence): equal to the dense sum to ~1e-12 relative a
+    term (~1e-11 for centimetre-wide puffs) plus ``P * floor``; the measurement decides by
+    it only outside its 1e-9 band around the threshold."""
     if px.size == 0:
         return
     from sim import _measure_kernels as c
 
     kernels._compiled()
+    ys = np.ascontiguousarray(ys, dtype=np.float64)
+    # Stations on a uniform row (each within 4 ulps of it) are summed along y by the ratio
+    # recurrence, any others by exp at each station.
+    step = float((ys[-1] - ys[0]) / (ys.size - 1)) if ys.size > 1 else 0.0
+    line = ys[0] + step * np.arange(ys.size)
+    if not np.all(np.abs(ys - line) <= 4 * np.spacing(np.abs(ys).max())):
+        step = 0.0
     c.grid_add(
         np.ascontiguousarray(px, dtype=np.float64),
         np.ascontiguousarray(py, dtype=np.float64),
@@ -310,7 +318,8 @@ def grid_concentration_add(
         np.ascontiguousarray(zterm, dtype=np.float64),
         np.ascontiguousarray(rc, dtype=np.float64),
         np.ascontiguousarray(xs, dtype=np.float64),
-        np.ascontiguousarray(ys, dtype=np.float64),
+        ys,
+        step,
         out,
     )
 
@@ -352,23 +361,24 @@ def stacked_concentration(
             s1 += 1
         # As dense_concentration: exp(-x) is exactly 0 from x = _EXP_ZERO on (and slow there),
         # so only the others are kept (most: puffs far from the point), exponentiated by numpy.
-        start, expo, puff = c.stacked_exponents(
-            px, py, toff, ih, iz, n_f, qx, qy, float(dz_m), s0, s1, kernels._EXP_ZERO
+        # Its exp is ~100x slower where the result is denormal (x > _EXP_TINY): those terms are
+        # first bounded, by 2^-1022, and computed only for rows the bound leaves open.
+        start, expo, puff, t_start, t_expo, t_puff = c.stacked_exponents(
+            px, py, toff, ih, iz, n_f, qx, qy, float(dz_m), s0, s1, _EXP_TINY, kernels._EXP_ZERO
         )
-        # numpy's exp is ~100x slower where its result is denormal (x > _EXP_TINY): those terms
-        # are first bounded, in [0, 2^-1022], and computed only for rows the bound leaves open.
-        tiny = expo > _EXP_TINY
-        lo = np.zeros_like(expo)
-        lo[~tiny] = np.exp(-expo[~tiny])
-        hi = lo.copy()
-        hi[tiny] = _SMALLEST_NORMAL
-        rows, apart = c.stacked_row_sums(start, lo, hi, puff, toff, amp, n_f, m, s0, s1)
+        terms = np.exp(-expo)
+        bound = np.full(t_expo.size, _SMALLEST_NORMAL)
+        rows, _, apart = c.stacked_row_sums(
+            start, terms, puff, t_start, bound, t_puff, toff, amp, n_f, m, s0, s1
+        )
         if apart.any():
-            per_row = np.repeat(apart.reshape(-1), np.diff(start))
-            redo = tiny & per_row
-            lo[redo] = np.exp(-expo[redo])
-            again, _ = c.stacked_row_sums(start, lo, lo, puff, toff, amp, n_f, m, s0, s1)
-            rows[apart] = again[apart]
+            # Those rows' tiny terms exactly (the others' stay bounds: their sums are unused).
+            redo = np.repeat(apart.reshape(-1), np.diff(t_start))
+            bound[redo] = np.exp(-t_expo[redo])
+            _, exact, _ = c.stacked_row_sums(
+                start, terms, puff, t_start, bound, t_puff, toff, amp, n_f, m, s0, s1
+            )
+            rows[apart] = exact[apart]
         out[s0:s1] = rows
         s0 = s1
     return out

@@ -92,10 +92,20 @@ def test_exact_mean_resolves_rows_the_bound_leaves_open(
     assert sum(opened) > 0
 
 
-def test_grid_approximation_is_the_dense_sum_to_rounding(compiled: None) -> None:
-    pf, views = _views(*CASES["meander+gusts"])
+@pytest.mark.parametrize("name", CASES)
+def test_grid_approximation_is_the_dense_sum_to_rounding(name: str, compiled: None) -> None:
+    """Far inside the 1e-9 band the measurement decides by, on a uniform row of stations
+    (the y recurrence) as on an uneven one (exp at each station)."""
+    pf, views = _views(*CASES[name])
+    xs = np.arange(2.0, 30.0, 1.0)
+    uniform = np.arange(-3.0, 3.001, 0.05)
+    uneven = np.sort(np.random.default_rng(0).uniform(-3, 3, 90))
+    for ys in (uniform, uneven):
+        _grid_against_dense(pf, views, xs, ys)
+
+
+def _grid_against_dense(pf: PuffField, views: list[PuffField], xs: np.ndarray, ys: np.ndarray) -> None:
     px, py, toff, amp, ih, iz, n_f = _stack(pf, views)
-    xs, ys = np.arange(2.0, 30.0, 1.0), np.arange(-3.0, 3.001, 0.05)
     thr = pf.threshold
     n_p = np.diff(toff)
     rc = kernels.cutoff_radii(amp, ih, np.repeat(thr * 1e-12 / np.maximum(n_p, 1), n_p))
@@ -105,7 +115,7 @@ def test_grid_approximation_is_the_dense_sum_to_rounding(compiled: None) -> None
     q = np.stack([gx.ravel(), gy.ravel()], 1)
     dense = sum(v.concentration_same_points(q).sum(axis=0) for v in views).reshape(gx.shape)
     assert dense.max() > 10 * thr
-    np.testing.assert_allclose(approx, dense, rtol=1e-12, atol=1e-12 * thr * len(views))
+    np.testing.assert_allclose(approx, dense, rtol=1e-11, atol=1e-12 * thr * len(views))
 
 
 @pytest.mark.parametrize("name", CASES)
