@@ -277,22 +277,8 @@ class PuffField:
                     views.append(self.frozen_view())
                 self.step(dt_s)
             return views
-        prm = self.params
-        # sim.retire's coefficients for the compiled count (the floor, per count, is filled in).
-        coef = np.array(
-            [
-                self.a_h,
-                self.a_z,
-                prm.growth_exponent_h,
-                prm.growth_exponent_z,
-                prm.puff_mass,
-                _NORM,
-                _NEGLIGIBLE * self.threshold,
-                _RETIRE_MARGIN * self.threshold,
-                0.0,
-                self._growth_power(),
-            ]
-        )
+        # sim.retire's coefficients for the compiled count (its floor is set per count).
+        coef = retire.count_coefficients(self, _NEGLIGIBLE, _RETIRE_MARGIN, 0.0)
         retiring = (coef, retire._edges(_RETIRE_CELLS), retire._CLOSE_CALL, _NEGLIGIBLE, _RETIRE_EVERY_S)
         return kernels.advance_puffs(self, float(dt_s), int(n_steps), sorted(samples), retiring)
 

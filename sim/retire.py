@@ -50,6 +50,27 @@ def future_max(amp: np.ndarray, sigma_h_m: np.ndarray, d_m: np.ndarray, p: float
     return np.where(s_star <= sigma_h_m, now, later)
 
 
+def count_coefficients(field: Any, negligible: float, margin: float, floor: float) -> np.ndarray:
+    """The coefficients of the compiled count (``sim._compiled.retire_count``): a_h, a_z,
+    B_h, B_z, puff mass, (2 pi)^1.5, the negligible and margin levels, the ``floor`` and
+    the growth power."""
+    prm, thr = field.params, field.threshold
+    return np.array(
+        [
+            field.a_h,
+            field.a_z,
+            prm.growth_exponent_h,
+            prm.growth_exponent_z,
+            prm.puff_mass,
+            _NORM,
+            negligible * thr,
+            margin * thr,
+            floor,
+            field._growth_power(),
+        ]
+    )
+
+
 def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float, cells: int) -> int:
     """How many of the oldest puffs of ``field`` provably cannot change a detection."""
     n_p = field.n_puffs
@@ -63,21 +84,7 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
     start = 0
     if compiled:
         # The whole count compiled; numpy takes over only at a decision too close to call.
-        prm = field.params
-        coef = np.array(
-            [
-                field.a_h,
-                field.a_z,
-                prm.growth_exponent_h,
-                prm.growth_exponent_z,
-                prm.puff_mass,
-                _NORM,
-                negligible * thr,
-                margin * thr,
-                n_p * negligible * thr,
-                field._growth_power(),
-            ]
-        )
+        coef = count_coefficients(field, negligible, margin, n_p * negligible * thr)
         start, settled = kernels.retire_count(
             field.xy[:, :, 0], field.release_t_s, field.t_s, coef, _edges(cells), limit, _CLOSE_CALL
         )

@@ -206,8 +206,8 @@ def _mean_fast(
 
     The reference sums every puff at every station (``field.concentration``) at every
     sample. Here each sample's puffs are kept (``views``, frozen: ``PuffField.run``) and
-    summed on the grid only near each puff (``sim.kernels.grid_concentration_add``): that
-    mean differs from the reference's by far less than ``_DECIDE_BAND`` (rounding, ~1e-13
+    summed on the grid only near each puff (:func:`grid_concentration_add`): that
+    mean differs from the reference's by far less than ``_DECIDE_BAND`` (rounding, ~1e-12
     relative, plus the omitted terms, below ``1e-3`` of the band), so a station outside the
     band is on the same side of the threshold in both. The isoline then depends on the sides
     and on the exact values at the stations beside each outermost crossing (and inside the
