@@ -18,33 +18,6 @@ _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
-def grid_add(px, py, amp, ih, zterm, rc, xs, ys, out):
-    n_f, n_p = px.shape
-    for f in range(n_f):
-        for j in range(n_p):
-            r = rc[j]
-            if not r > 0:
-                continue
-            r2c = r * r
-            x0 = px[f, j]
-            y0 = py[f, j]
-            # Stations within rc in x, then in y: a sorted grid gives both as index ranges.
-            a = np.searchsorted(xs, x0 - r, side="left")
-            b = np.searchsorted(xs, x0 + r, side="right")
-            for ix in range(a, b):
-                dx = xs[ix] - x0
-                rem = r2c - dx * dx
-                if rem < 0:
-                    continue
-                h = np.sqrt(rem)
-                c = np.searchsorted(ys, y0 - h, side="left")
-                d = np.searchsorted(ys, y0 + h, side="right")
-                for iy in range(c, d):
-                    dy = ys[iy] - y0
-                    out[ix, iy] += amp[j] * np.exp(-((dx * dx + dy * dy) * ih[j] + zterm[j]))
-
-
-@_jit
 def window_terms(px, py, order, ih, iz, rc, field, qx, qy, dz_m):
     """Per query point, the exponents ``r^2 ih + dz^2 iz`` of the puffs of its window within
     ``rc`` of it, packed: point ``i``'s are ``expo[start[i]:start[i + 1]]`` (puff indices in
@@ -220,34 +193,54 @@ def pairwise_sum(a, s, n):
 
 
 @_jit
-def retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, stop_above):
-    """``sim.retire._total_below``'s bound (its largest cell over fields), with the scalar
-    ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps each). The
-    first cell found above ``stop_above`` is returned at once (that already decides)."""
-    n_f, n_p = xs.shape
+def _power(x, p):
+    # x ** p, its cube when p is 3 (B_z = B_h): within 2 ulps of pow, and 10x faster.
+    if p == 3.0:
+        return x * x * x
+    return x**p
+
+
+@_jit
+def retire_bound(x, n, w, max_reach, edges, amp, sh, p, floor, stop_above):
+    """``sim.retire._total_below``'s bound for puff ``n`` (its largest cell over fields), with
+    the scalar ``exp`` and ``pow``: numpy's to ~1e-13 relative (positive terms, a few ulps
+    each, in whatever order: here each field's window in index order, gathered by a scan,
+    which costs less than sorting the puffs). The first cell found above ``stop_above`` is
+    returned at once (that already decides)."""
+    n_f, n_p = x.shape
     n_cells = edges.size - 1
     sqp = math.sqrt(p)
     e_half = math.exp(-p / 2)
     best = -np.inf
+    gx = np.empty(n_p)
+    gamp = np.empty(n_p)
+    gsh = np.empty(n_p)
     for f in range(n_f):
-        lo = np.searchsorted(xs[f], xj[f] - w - max_reach, side="left")
-        hi = np.searchsorted(xs[f], xj[f] + w + max_reach, side="right")
+        xj = x[f, n]
+        # The puffs within w + max_reach in x (as the reference's two searchsorted).
+        lo_x = xj - w - max_reach
+        hi_x = xj + w + max_reach
+        k = 0
+        for j in range(n_p):
+            if lo_x <= x[f, j] and x[f, j] <= hi_x:
+                gx[k] = x[f, j]
+                gamp[k] = amp[j]
+                gsh[k] = sh[j]
+                k += 1
         for cc in range(n_cells):
             # From the puff's own cell outwards: the largest cells come first.
             c = (n_cells // 2 + (cc + 1) // 2 * (1 if cc % 2 else -1)) % n_cells
-            c_lo = xj[f] + w * edges[c]
-            c_hi = xj[f] + w * edges[c + 1]
+            c_lo = xj + w * edges[c]
+            c_hi = xj + w * edges[c + 1]
             b = 0.0
-            for a in range(lo, hi):
-                j = order[f, a]
-                px = xs[f, a]
-                d = max(0.0, max(c_lo - px, px - c_hi))
+            for a in range(k):
+                d = max(0.0, max(c_lo - gx[a], gx[a] - c_hi))
                 s_star = d / sqp
-                if s_star <= sh[j]:
-                    q = d / sh[j]
-                    b += amp[j] * math.exp(-0.5 * (q * q))
+                if s_star <= gsh[a]:
+                    q = d / gsh[a]
+                    b += gamp[a] * math.exp(-0.5 * (q * q))
                 else:
-                    b += amp[j] * (sh[j] / max(s_star, sh[j])) ** p * e_half
+                    b += gamp[a] * _power(gsh[a] / s_star, p) * e_half
             b += floor
             if b > best:
                 best = b
@@ -273,7 +266,7 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
     is left undecided: the count stops there with ``settled`` 0, and numpy decides from that
     puff on. ``coef``: a_h, a_z, B_h, B_z, puff mass, (2 pi)^1.5, the negligible level,
     the margin level, the floor and the growth power ``p``."""
-    n_f, n_p = x.shape
+    n_p = x.shape[1]
     a_h, a_z, bh, bz, mass, norm = coef[0], coef[1], coef[2], coef[3], coef[4], coef[5]
     negl, lim, floor, p = coef[6], coef[7], coef[8], coef[9]
     amp = np.empty(n_p)
@@ -282,21 +275,15 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
     max_reach = 0.0
     for j in range(n_p):
         age = max(t - rel_t[j], 1e-9)
-        s_h = a_h * age**bh
-        s_z = a_z * age**bz
+        # pow(age, 1) is age (pow is within 0.52 ulp of the exact power), skipped.
+        s_h = a_h * (age if bh == 1.0 else age**bh)
+        s_z = a_z * (age if bz == 1.0 else age**bz)
         amp[j] = mass / (norm * s_h * s_h * s_z)
         ih = 0.5 / (s_h * s_h)
         sh[j] = math.sqrt(0.5 / ih)
         lg = math.log(amp[j] / negl)
         reach[j] = sh[j] * math.sqrt(2.0 * max(lg, 0.0))
         max_reach = max(max_reach, reach[j])
-    order = np.empty((n_f, n_p), dtype=np.int64)
-    xs = np.empty((n_f, n_p))
-    for f in range(n_f):
-        order[f] = np.argsort(x[f], kind="mergesort")
-        for a in range(n_p):
-            xs[f, a] = x[f, order[f, a]]
-    xj = np.empty(n_f)
     n = 0
     while n < limit:
         if abs(amp[n] - lim) <= band * lim or abs(amp[n] - negl) <= band * negl:
@@ -305,13 +292,93 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
             return n, 1
         w = reach[n]
         if w > 0:
-            for f in range(n_f):
-                xj[f] = x[f, n]
             hi_band = lim * (1 + 1e-9)
-            b = retire_bound(xs, order, xj, w, max_reach, edges, amp, sh, p, floor, hi_band)
+            b = retire_bound(x, n, w, max_reach, edges, amp, sh, p, floor, hi_band)
             if b > hi_band:
                 return n, 1
             if not b < lim * (1 - 1e-9):
                 return n, 0
         n += 1
     return n, 1
+
+
+# -- many steps of PuffField.step (the virtual-plume measurement, sim.stats) ----------------
+# lc (int64): first live puff, one past the last, next release index, step, steps to run,
+# next draw, end of the valid draws, puffs retired, next step to sample at (-1: none).
+ADV_PS, ADV_PE, ADV_NR, ADV_STEP, ADV_N, ADV_POS, ADV_END, ADV_RETIRED, ADV_SAMPLE = range(9)
+# lf (float64): time, next retirement, dt, release period, U, meander amplitude and
+# period, fluctuation rms, retirement interval, negligible level / C*, C*.
+(ADV_T, ADV_RETIRE_T, ADV_DT, ADV_PERIOD, ADV_U, ADV_AM, ADV_PM, ADV_RMS, ADV_EVERY, ADV_NEGL, ADV_THR) = (
+    range(11)
+)
+# Statuses: all steps done, a sample is due (before the step), more draws, numpy retires.
+ADV_DONE, ADV_SAMPLED, ADV_DRAWS, ADV_RETIRE = range(4)
+
+
+@_jit
+def advance(pxy, rel_t, lc, lf, g_start, g_hold, g_amp, phase, draws, coef, edges, band):
+    """``PuffField.step`` (per-step fluctuations) ``lc[ADV_N]`` times with the same IEEE
+    operations in the same order: the mean wind as ``WindField.mean`` (numpy's ``sin`` is
+    the scalar one, tested), each field's normals in the order ``WindField.fluctuation``
+    draws them (pre-drawn in ``draws``), the releases of ``_release_until`` and the
+    retirement count of ``sim.retire`` at the same steps (``retire_count``; a count it
+    leaves to numpy returns ``ADV_RETIRE`` with the step done but for its retirement).
+    Returns a status; the state in ``pxy``/``rel_t``/``lc``/``lf`` resumes the run."""
+    n_f = pxy.shape[0]
+    dt = lf[ADV_DT]
+    rms_on = lf[ADV_RMS] > 0
+    while lc[ADV_STEP] < lc[ADV_N]:
+        if lc[ADV_STEP] == lc[ADV_SAMPLE]:
+            return ADV_SAMPLED
+        ps, pe = lc[ADV_PS], lc[ADV_PE]
+        n_p = pe - ps
+        if rms_on and n_p and lc[ADV_POS] + 2 * n_p > lc[ADV_END]:
+            return ADV_DRAWS
+        t = lf[ADV_T]
+        if n_p:
+            pos = lc[ADV_POS]
+            for f in range(n_f):
+                gust = 0.0
+                for g in range(g_start.shape[1] - 1, -1, -1):
+                    if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
+                        gust = g_amp[f, g]
+                        break
+                u = lf[ADV_U] + gust
+                v = lf[ADV_AM] * math.sin(2 * math.pi * t / lf[ADV_PM] + phase[f])
+                for j in range(n_p):
+                    du = draws[f, pos + 2 * j] if rms_on else 0.0
+                    dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
+                    pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
+                    pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+            if rms_on:
+                lc[ADV_POS] = pos + 2 * n_p
+        t = t + dt
+        lf[ADV_T] = t
+        period = lf[ADV_PERIOD]
+        last = math.floor(t / period + 1e-9)
+        nr = lc[ADV_NR]
+        if last >= nr:
+            for a in range(last + 1 - nr):
+                rel_t[pe + a] = (nr + a) * period
+                for f in range(n_f):
+                    pxy[f, pe + a, 0] = 0.0
+                    pxy[f, pe + a, 1] = 0.0
+            pe += last + 1 - nr
+            lc[ADV_PE] = pe
+            lc[ADV_NR] = last + 1
+        lc[ADV_STEP] += 1
+        if t + 1e-9 >= lf[ADV_RETIRE_T]:
+            lf[ADV_RETIRE_T] = t + lf[ADV_EVERY]
+            n_p = pe - ps
+            if n_p - 1 > 0:
+                x = np.empty((n_f, n_p))
+                for f in range(n_f):
+                    for j in range(n_p):
+                        x[f, j] = pxy[f, ps + j, 0]
+                coef[8] = n_p * lf[ADV_NEGL] * lf[ADV_THR]
+                n, settled = retire_count(x, rel_t[ps:pe], t, coef, edges, n_p - 1, band)
+                if not settled:
+                    return ADV_RETIRE
+                lc[ADV_PS] = ps + n
+                lc[ADV_RETIRED] += n
+    return ADV_DONE

@@ -262,6 +262,26 @@ class PuffField:
             self._next_retire_s = self.t_s + _RETIRE_EVERY_S
             self._drop_oldest(self.n_retirable())
 
+    def run(self, dt_s: float, n_steps: int, sample_steps: range = range(0)) -> list[PuffField]:
+        """``n_steps`` calls of :meth:`step` (``dt_s``), bit for bit and to the same state (the
+        wind's generators included), and the :meth:`frozen_view` taken before each step of
+        ``sample_steps``. Compiled (``sim._compiled.advance``) for per-step fluctuations:
+        the per-call overhead of thousands of small steps is most of their cost."""
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        samples = set(sample_steps)
+        if kernels.backend() != "compiled" or fluctuation_hold_s(self.params) is not None:
+            views = []
+            for k in range(n_steps):
+                if k in samples:
+                    views.append(self.frozen_view())
+                self.step(dt_s)
+            return views
+        # sim.retire's coefficients for the compiled count (its floor is set per count).
+        coef = retire.count_coefficients(self, _NEGLIGIBLE, _RETIRE_MARGIN, 0.0)
+        retiring = (coef, retire._edges(_RETIRE_CELLS), retire._CLOSE_CALL, _NEGLIGIBLE, _RETIRE_EVERY_S)
+        return kernels.advance_puffs(self, float(dt_s), int(n_steps), sorted(samples), retiring)
+
     # -- retirement (module docstring) ---------------------------------------------------
     def _drop_oldest(self, k: int) -> None:
         """Drop the ``k`` oldest puffs (ages are sorted, oldest first)."""
@@ -294,10 +314,13 @@ class PuffField:
     # -- observation -------------------------------------------------------------------
     def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per puff: peak amplitude, 1/(2 sigma_h^2), 1/(2 sigma_z^2), shapes (P,)."""
-        age = self.age_s
+        return self.terms_at(self.age_s)
+
+    def terms_at(self, age_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_terms` of puffs of ages ``age_s`` (elementwise: any stack of ages)."""
         # A puff released at this very instant has no extent yet; it is a point and
         # contributes nothing off its centre. Give it the smallest positive age.
-        age = np.maximum(age, 1e-9)
+        age = np.maximum(age_s, 1e-9)
         sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, age)
         amp = self.params.puff_mass / (_NORM * sh * sh * sz)
         return amp, 0.5 / (sh * sh), 0.5 / (sz * sz)
