@@ -184,20 +184,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     # depends on the live puffs, is set in the loop).
     cst[fk.K_NEGLIGIBLE] = plume_mod._NEGLIGIBLE
     cst[fk.K_CLOSE_CALL] = retire._CLOSE_CALL
-    rcoef = np.array(
-        [
-            puffs.a_h,
-            puffs.a_z,
-            pp.growth_exponent_h,
-            pp.growth_exponent_z,
-            pp.puff_mass,
-            retire._NORM,
-            plume_mod._NEGLIGIBLE * puffs.threshold,
-            plume_mod._RETIRE_MARGIN * puffs.threshold,
-            0.0,
-            puffs._growth_power(),
-        ]
-    )
+    rcoef = retire.count_coefficients(puffs, plume_mod._NEGLIGIBLE, plume_mod._RETIRE_MARGIN, 0.0)
     edges = retire._edges(plume_mod._RETIRE_CELLS)
 
     lst = np.zeros(3)
