@@ -205,3 +205,34 @@ def test_batches_too_big_to_keep_trajectories_give_the_same_rows(
         assert max(r["flight_time_s"] for r in kept["rows"]) > 128 * 1.0
         assert repr(streamed["rows"]) == repr(kept["rows"])
         assert repr(streamed["paths"]) == repr(kept["paths"])
+
+
+def test_flights_kept_in_short_blocks_give_the_same_rows(
+    backend: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two steps a block (``experiment.trajectories``): every flight spans hundreds of blocks,
+    fliers end and start inside them, and each block holds only the fliers not done as it
+    opens; rows and paths are still the numpy reference's."""
+    from plume_pilot.experiment import trajectories
+
+    spec = ExperimentSpec(
+        name="blocks",
+        n_fields=2,
+        fliers_per_field=20,
+        fields_per_batch=2,
+        time_limit_s=60.0,
+        start=StartRegion(y_half_width_m=0.5),
+        sample_paths=3,
+    )
+    groups = resolve_groups(spec)
+    b = make_batches(spec, groups)[0]
+    g = groups[b.group]
+    kernels.set_backend("numpy")
+    ref = run_batch(spec, g, b, 5)
+    kernels.set_backend("compiled")
+    monkeypatch.setattr(trajectories, "BLOCK_STEPS", 2)
+    new = run_batch(spec, g, b, 5)
+    crossed = [r for r in ref["rows"] if r["crossed"]]
+    assert len(crossed) > 10 and len(crossed) < len(ref["rows"]) and ref["paths"]
+    assert repr(new["rows"]) == repr(ref["rows"])
+    assert repr(new["paths"]) == repr(ref["paths"])

@@ -27,6 +27,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     AT_DECIDE,
     AT_OBSERVE,
     AT_PUFFS,
+    C_BLOCK,
     C_CENTRED,
     C_ENTRY,
     C_EXPANDING,
@@ -41,6 +42,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     C_PE,
     C_POS,
     C_PS,
+    C_ROWS_USED,
     C_STEP,
     CAST_START,
     CASTS,
@@ -88,6 +90,7 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
     N_CST,
     N_FS,
     N_IS,
+    N_LC,
     P_CAST,
     P_COUNTER,
     P_GS,
@@ -185,7 +188,10 @@ def run(
     g_amp,
     m_phase,
     draws,
-    traj,
+    pool,
+    bcol,
+    bbase,
+    bncol,
     onset,
     traj_slot,
     onset_slot,
@@ -202,8 +208,10 @@ def run(
 ):
     """Advance the batch; returns a status (module constants). ``lc[C_ENTRY]`` says where
     step ``lc[C_STEP]`` resumes. Fliers ``i < K`` fly pass 0, the rest pass 1 (K = M / 2).
-    Flier ``i``'s positions go to column ``traj_slot[i]`` of ``traj`` and its detection
-    onsets to ``onset_slot[i]`` of ``onset`` (-1: not kept). ``mode`` 2 feeds
+    Flier ``i``'s flight (its positions from the step it starts to its last) goes to flight
+    ``traj_slot[i]`` of the blocks ``pool``, ``bcol``, ``bbase``, ``bncol``
+    (``experiment.trajectories``) and its detection onsets to ``onset_slot[i]`` of ``onset``
+    (-1: not kept). ``mode`` 2 feeds
     ``_stream_kernel`` (the second run of a batch flown twice, ``fused``). ``rcoef`` and
     ``edges``: the retirement count's inputs (``sim.retire.n_retirable``)."""
     m_all = fs.shape[1]
@@ -242,6 +250,11 @@ def run(
         if entry == AT_DECIDE:
             if k >= n_steps:
                 return DONE
+            # The block the step's new positions go to opens (with every flier not done).
+            if k == 0:
+                _open_block(0, ist, traj_slot, bcol, bbase, bncol, lc)
+            if (k + 1) % lc[C_BLOCK] == 0:
+                _open_block((k + 1) // lc[C_BLOCK], ist, traj_slot, bcol, bbase, bncol, lc)
             _decide_and_move(
                 fs,
                 ist,
@@ -253,7 +266,10 @@ def run(
                 k,
                 dt,
                 thr,
-                traj,
+                pool,
+                bcol,
+                bbase,
+                bncol,
                 onset,
                 traj_slot,
                 onset_slot,
@@ -326,7 +342,10 @@ def _decide_and_move(
     k,
     dt,
     thr,
-    traj,
+    pool,
+    bcol,
+    bbase,
+    bncol,
     onset,
     traj_slot,
     onset_slot,
@@ -462,9 +481,11 @@ def _decide_and_move(
             stream_step(
                 sf, si, tab, s_out, d_out, i, k, dt, ist[START_STEP, i], x0, y0, nx, ny, fs[TX, i], fs[YX, i]
             )
-        if traj_slot[i] >= 0:
-            traj[k + 1, traj_slot[i], 0] = nx
-            traj[k + 1, traj_slot[i], 1] = ny
+        if traj_slot[i] >= 0 and ist[STARTED, i]:
+            c = traj_slot[i]
+            if k == ist[START_STEP, i]:
+                _keep(pool, bcol, bbase, bncol, lc[C_BLOCK], c, k, x0, y0)
+            _keep(pool, bcol, bbase, bncol, lc[C_BLOCK], c, k + 1, nx, ny)
     lst[L_T_PREV] = t
     lc[C_HAS_PREV] = 1
 
@@ -486,3 +507,30 @@ def _retire_settled(pxy, rel_t, lc, t, rcoef, edges, cst):
         lc[C_PS] = ps + n
         return True
     return False
+
+
+@_jit
+def _open_block(b, ist, traj_slot, bcol, bbase, bncol, lc):
+    """Block ``b``: a column for every kept flier not done, in flier order, after the rows
+    taken so far (``experiment.trajectories``)."""
+    n = 0
+    for i in range(traj_slot.size):
+        c = traj_slot[i]
+        if c >= 0:
+            if ist[DONE_F, i] == 0:
+                bcol[b, c] = n
+                n += 1
+            else:
+                bcol[b, c] = -1
+    bbase[b] = lc[C_ROWS_USED]
+    bncol[b] = n
+    lc[C_ROWS_USED] += lc[C_BLOCK] * n
+
+
+@_jit
+def _keep(pool, bcol, bbase, bncol, block, c, s, x, y):
+    """Flight ``c``'s position at step ``s``."""
+    b = s // block
+    row = bbase[b] + (s - b * block) * bncol[b] + bcol[b, c]
+    pool[row, 0] = x
+    pool[row, 1] = y

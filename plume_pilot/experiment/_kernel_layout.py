@@ -37,4 +37,5 @@ N_CST = 20
 # Loop state vector (lst, float64) and counters (lc, int64).
 L_PUFF_T, L_NEXT_RETIRE, L_T_PREV = 0, 1, 2
 C_STEP, C_ENTRY, C_PS, C_PE, C_NEXT_RELEASE, C_POS, C_N_STEPS, C_MIN_HITS = range(8)
-C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE = range(8, 12)
+C_HAS_PREV, C_N_EXACT, C_ORDER_N, C_ORDER_PE, C_ROWS_USED, C_BLOCK = range(8, 14)
+N_LC = 14

@@ -82,56 +82,86 @@ def _lateral_deviation(t, x, y, n, sample_s, ts, px, py, dist):
 
 
 @_jit
+def _buffers(n_rows, dt, sample_s):
+    cap = n_rows + 2
+    n_ts = int(math.ceil(cap * dt / sample_s)) + 4
+    return (np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)), (
+        np.empty(n_ts),
+        np.empty(n_ts),
+        np.empty(n_ts),
+        np.empty(n_ts),
+    )
+
+
+@_jit
 def batch_metrics(traj, start_step, end_step, dt, sample_s, out_f, out_b):
     """Per flier ``i`` of ``traj`` (steps+1, K, 2): ``out_f[:, i]`` = crossing y, length,
     flight time, lateral deviation; ``out_b[:, i]`` = started, crossed."""
-    n_all = traj.shape[1]
-    cap = traj.shape[0] + 2
-    t = np.empty(cap)
-    x = np.empty(cap)
-    y = np.empty(cap)
-    seg = np.empty(cap)
-    n_ts = int(math.ceil(cap * dt / sample_s)) + 4
-    ts = np.empty(n_ts)
-    px = np.empty(n_ts)
-    py = np.empty(n_ts)
-    dist = np.empty(n_ts)
-    for i in range(n_all):
+    (t, x, y, seg), tsb = _buffers(traj.shape[0], dt, sample_s)
+    for i in range(traj.shape[1]):
         s0, s1 = start_step[i], end_step[i]
-        if s0 < 0:
-            out_b[0, i] = 0
-            out_b[1, i] = 0
-            out_f[0, i] = np.nan
-            out_f[1, i] = 0.0
-            out_f[2, i] = 0.0
-            out_f[3, i] = np.nan
-            continue
-        n = s1 - s0 + 1
-        for a in range(n):
-            t[a] = (s0 + a) * dt
-            x[a] = traj[s0 + a, i, 0]
-            y[a] = traj[s0 + a, i, 1]
-        t_start = t[0]
-        cross = -1
-        for a in range(n - 1):
-            if x[a] > 0 and x[a + 1] <= 0:
-                cross = a
-                break
-        y_x = np.nan
-        if cross >= 0:
-            f = x[cross] / (x[cross] - x[cross + 1])
-            t_x = t[cross] + f * (t[cross + 1] - t[cross])
-            y_x = y[cross] + f * (y[cross + 1] - y[cross])
-            n = cross + 2
-            t[n - 1] = t_x
-            x[n - 1] = 0.0
-            y[n - 1] = y_x
-        for a in range(n - 1):
-            seg[a] = math.hypot(x[a + 1] - x[a], y[a + 1] - y[a])
-        length = pairwise_sum(seg, 0, n - 1) if n > 1 else 0.0
-        out_b[0, i] = 1
-        out_b[1, i] = 1 if cross >= 0 else 0
-        out_f[0, i] = y_x
-        out_f[1, i] = length
-        out_f[2, i] = t[n - 1] - t_start if n else 0.0
-        out_f[3, i] = _lateral_deviation(t, x, y, n, sample_s, ts, px, py, dist)
+        if s0 >= 0:
+            for a in range(s1 - s0 + 1):
+                x[a] = traj[s0 + a, i, 0]
+                y[a] = traj[s0 + a, i, 1]
+        _flight(i, s0, s1, t, x, y, seg, tsb, dt, sample_s, out_f, out_b)
+
+
+@_jit
+def blocked_batch_metrics(
+    pool, col, base, ncol, block, start_step, end_step, n_rows, dt, sample_s, out_f, out_b
+):
+    """:func:`batch_metrics` of flights kept in blocks (``experiment.trajectories``): flight
+    ``i``'s position at step ``s`` is ``pool[base[b] + (s - b L) * ncol[b] + col[b, i]]``."""
+    (t, x, y, seg), tsb = _buffers(n_rows, dt, sample_s)
+    for i in range(start_step.shape[0]):
+        s0, s1 = start_step[i], end_step[i]
+        if s0 >= 0:
+            for a in range(s1 - s0 + 1):
+                s = s0 + a
+                b = s // block
+                row = base[b] + (s - b * block) * ncol[b] + col[b, i]
+                x[a] = pool[row, 0]
+                y[a] = pool[row, 1]
+        _flight(i, s0, s1, t, x, y, seg, tsb, dt, sample_s, out_f, out_b)
+
+
+@_jit
+def _flight(i, s0, s1, t, x, y, seg, tsb, dt, sample_s, out_f, out_b):
+    """Flight ``i``'s metrics from its positions ``x``, ``y`` at steps s0..s1."""
+    ts, px, py, dist = tsb
+    if s0 < 0:
+        out_b[0, i] = 0
+        out_b[1, i] = 0
+        out_f[0, i] = np.nan
+        out_f[1, i] = 0.0
+        out_f[2, i] = 0.0
+        out_f[3, i] = np.nan
+        return
+    n = s1 - s0 + 1
+    for a in range(n):
+        t[a] = (s0 + a) * dt
+    t_start = t[0]
+    cross = -1
+    for a in range(n - 1):
+        if x[a] > 0 and x[a + 1] <= 0:
+            cross = a
+            break
+    y_x = np.nan
+    if cross >= 0:
+        f = x[cross] / (x[cross] - x[cross + 1])
+        t_x = t[cross] + f * (t[cross + 1] - t[cross])
+        y_x = y[cross] + f * (y[cross + 1] - y[cross])
+        n = cross + 2
+        t[n - 1] = t_x
+        x[n - 1] = 0.0
+        y[n - 1] = y_x
+    for a in range(n - 1):
+        seg[a] = math.hypot(x[a + 1] - x[a], y[a + 1] - y[a])
+    length = pairwise_sum(seg, 0, n - 1) if n > 1 else 0.0
+    out_b[0, i] = 1
+    out_b[1, i] = 1 if cross >= 0 else 0
+    out_f[0, i] = y_x
+    out_f[1, i] = length
+    out_f[2, i] = t[n - 1] - t_start if n else 0.0
+    out_f[3, i] = _lateral_deviation(t, x, y, n, sample_s, ts, px, py, dist)

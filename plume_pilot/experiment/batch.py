@@ -38,6 +38,7 @@ from plume_pilot.experiment.spec import (
 )
 from plume_pilot.experiment.start import measure_start_plume
 from plume_pilot.experiment.start import start_half_width as measured_start
+from plume_pilot.experiment.trajectories import BlockedPaths
 from plume_pilot.metrics import flight_metrics
 from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
 from sim import kernels
@@ -359,12 +360,16 @@ _METRIC_FIELDS = (
 
 
 def _batch_metrics(
-    traj: np.ndarray, start_step: np.ndarray, end_step: np.ndarray, t_axis: np.ndarray, dt: float
+    traj: np.ndarray | BlockedPaths,
+    start_step: np.ndarray,
+    end_step: np.ndarray,
+    t_axis: np.ndarray,
+    dt: float,
 ) -> dict[str, np.ndarray]:
     """``metrics.flight_metrics`` of every flier as columns (FlightMetrics fields; compiled
     when the kernels are: the same bits)."""
-    k_all = traj.shape[1]
-    if kernels.backend() != "compiled":
+    k_all = start_step.shape[0]
+    if kernels.backend() != "compiled" and not isinstance(traj, BlockedPaths):
         out = []
         for i in range(k_all):
             s0, s1 = int(start_step[i]), int(end_step[i])
@@ -373,19 +378,17 @@ def _batch_metrics(
             else:
                 out.append(flight_metrics(t_axis[:1], traj[:1, i], None))
         return {k: np.array([getattr(m, k) for m in out]) for k in _METRIC_FIELDS}
-    from plume_pilot.experiment._metrics_kernel import batch_metrics
+    from plume_pilot.experiment._metrics_kernel import batch_metrics, blocked_batch_metrics
 
     mf = np.empty((4, k_all))
     mb = np.empty((2, k_all), dtype=np.int64)
-    batch_metrics(
-        traj,
-        np.asarray(start_step, dtype=np.int64),
-        np.asarray(end_step, dtype=np.int64),
-        float(dt),
-        1.0,
-        mf,
-        mb,
-    )
+    s0, s1 = np.asarray(start_step, dtype=np.int64), np.asarray(end_step, dtype=np.int64)
+    if isinstance(traj, BlockedPaths):
+        blocked_batch_metrics(
+            traj.pool, traj.col, traj.base, traj.ncol, traj.block, s0, s1, t_axis.size, float(dt), 1.0, mf, mb
+        )
+    else:
+        batch_metrics(traj, s0, s1, float(dt), 1.0, mf, mb)
     return dict(zip(_METRIC_FIELDS, (mb[0] == 1, mb[1] == 1, *mf), strict=True))
 
 
@@ -395,7 +398,7 @@ def _rows_and_paths(
     batch: Batch,
     seed: int,
     xy0: np.ndarray,
-    traj: np.ndarray,
+    traj: np.ndarray | BlockedPaths,
     start_step: np.ndarray,
     end_step: np.ndarray,
     final_counters: dict[str, np.ndarray],
@@ -458,14 +461,16 @@ def _rows_and_paths(
             c = int(i) if col is None else col[int(i)]
             ks = np.unique(np.append(np.arange(s0, s1 + 1, stride), s1))
             on = np.nonzero(onset_log[s0 : s1 + 1, c])[0] + s0
+            xy = traj.at(c, ks) if isinstance(traj, BlockedPaths) else traj[ks, c]
+            xy_on = traj.at(c, on) if isinstance(traj, BlockedPaths) else traj[on, c]
             paths.append(
                 {
                     "flier": int(i),
                     "t_s": t_axis[ks].tolist(),
-                    "x_m": traj[ks, c, 0].tolist(),
-                    "y_m": traj[ks, c, 1].tolist(),
-                    "detect_x_m": traj[on, c, 0].tolist(),
-                    "detect_y_m": traj[on, c, 1].tolist(),
+                    "x_m": xy[:, 0].tolist(),
+                    "y_m": xy[:, 1].tolist(),
+                    "detect_x_m": xy_on[:, 0].tolist(),
+                    "detect_y_m": xy_on[:, 1].tolist(),
                     "success": rows[i][success_column(max(spec.radii_m))],
                 }
             )

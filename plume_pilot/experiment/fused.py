@@ -23,12 +23,12 @@ the reference path.
 from __future__ import annotations
 
 import math
-import threading
 from collections.abc import Callable
 
 import numpy as np
 
 from plume_pilot.detector import DetectorParams
+from plume_pilot.experiment import trajectories
 from plume_pilot.navigation import CastVariant, NavigatorParams, Strategy
 from sim import _pcg64, kernels, retire
 from sim import plume as plume_mod
@@ -91,9 +91,10 @@ def fly_both(
     """Fly the batch ``fw`` (a ``runner.FieldWorld`` just reset) with ``navigators[0]`` and,
     as twins of the same fliers, ``navigators[1]``, for up to ``n_steps`` steps.
 
-    Returns per pass (index 0, 1) the arrays ``batch._fly`` derives its rows from:
-    ``traj`` (steps+1, K, 2), ``start_step``, ``end_step``, ``counters`` (dict of (K,)), and
-    ``onset`` (steps+1, n_track) of pass 0's first ``n_track`` fliers.
+    Returns per pass (index 0, 1) what ``batch._fly`` derives its rows from: ``traj`` (the
+    K flights, ``trajectories.BlockedPaths``; ``batch._fly`` keeps (steps+1, K, 2)),
+    ``start_step``, ``end_step``, ``counters`` (dict of (K,)), and ``onset`` (steps+1,
+    n_track) of pass 0's first ``n_track`` fliers.
 
     With ``remake`` (a function giving the same batch afresh) no trajectory is kept: the
     batch is flown a second time from ``remake()`` with the metrics accumulated step by step
@@ -190,7 +191,8 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     lst = np.zeros(3)
     lst[fk.L_PUFF_T] = puffs.t_s
     lst[fk.L_NEXT_RETIRE] = puffs._next_retire_s
-    lc = np.zeros(12, dtype=np.int64)
+    lc = np.zeros(fk.N_LC, dtype=np.int64)
+    lc[fk.C_BLOCK] = trajectories.BLOCK_STEPS
     lc[fk.C_ENTRY] = fk.AT_DECIDE
     lc[fk.C_N_STEPS] = n_steps
     lc[fk.C_MIN_HITS] = min_hits
@@ -219,9 +221,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     onset_slot[track] = np.arange(track.size)
     traj_slot = np.arange(m_all) if mode == 0 else onset_slot
     kept = np.arange(m_all) if mode == 0 else track
-    traj = _traj_buffer(n_steps + 1, kept.size) if mode == 0 else np.empty((n_steps + 1, kept.size, 2))
-    traj[0, :, 0] = fs[fk.X, kept]
-    traj[0, :, 1] = fs[fk.Y, kept]
+    blocks = trajectories.blocks_for(kept.size, n_steps)
     if stream is None:
         from plume_pilot.experiment import _stream_kernel as sk
 
@@ -261,7 +261,10 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
             wind.gust_amplitude_m_s,
             wind.meander_phase,
             draws,
-            traj,
+            blocks.pool,
+            blocks.col,
+            blocks.base,
+            blocks.ncol,
             onset,
             traj_slot,
             onset_slot,
@@ -325,6 +328,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
 
     out = []
     done = ist[fk.DONE_F] == 1
+    paths = blocks.paths()
     for p in range(2):
         sl = slice(p * k_half, (p + 1) * k_half)
         d = done[sl]
@@ -336,7 +340,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
         }
         out.append(
             {
-                "traj": traj[:, sl] if mode == 0 else (traj if p == 0 else traj[:, :0]),
+                "traj": paths.columns(sl) if mode == 0 else paths.columns(slice(0, None if p == 0 else 0)),
                 "track": None if mode == 0 else (track if p == 0 else track[:0]),
                 "start_step": ist[fk.START_STEP, sl].copy(),
                 "end_step": ist[fk.END_STEP, sl].copy(),
@@ -346,27 +350,6 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
             }
         )
     return {"passes": out, "fs": fs, "ist": ist}
-
-
-# This thread's trajectory buffer, kept from batch to batch: a batch's trajectories (~190 MB
-# in the paper's) are written once, and a fresh array each time cost a quarter of a batch in
-# the kernel's zeroing of new pages. At most TRAJECTORY_BUDGET_BYTES (batch.py): a bigger
-# batch streams its metrics instead.
-_TRAJ = threading.local()
-
-
-def _traj_buffer(n_rows: int, n_cols: int) -> np.ndarray:
-    """An uninitialised (n_rows, n_cols, 2) float64 array, valid until this thread's next
-    call (a batch's rows are made from it before the next batch starts)."""
-    need = n_rows * n_cols * 2
-    buf = getattr(_TRAJ, "buf", None)
-    if buf is None or buf.size < need:
-        _TRAJ.buf = None  # the old one is freed before the new one is faulted in
-        buf = _TRAJ.buf = np.empty(need)
-        # Touched once, in order (numpy asks the kernel for huge pages for an array this
-        # size): its first touches otherwise fall one step at a time inside the loop.
-        buf.fill(0.0)
-    return buf[:need].reshape(n_rows, n_cols, 2)
 
 
 def _stream_setup(first: dict, xy0: np.ndarray, dt: float, n_steps: int) -> dict:
