@@ -44,7 +44,7 @@ from plume_pilot.experiment.spec import (
     resolved_config,
 )
 from plume_pilot.experiment.start import measure_start_plume, start_plumes
-from plume_pilot.experiment.store import Store
+from plume_pilot.experiment.store import Store, batch_csv
 from plume_pilot.experiment.workers import (
     Dep,
     ExperimentInterrupted,
@@ -141,12 +141,22 @@ class Progress:
 
 # -- experiments -------------------------------------------------------------------------------
 def _run_batch_task(
-    spec: ExperimentSpec, group: Group, batch: Batch, seed: int, plume: dict | None, on_progress: Any
+    spec: ExperimentSpec,
+    group: Group,
+    batch: Batch,
+    seed: int,
+    plume: dict | None,
+    columns: list[str],
+    on_progress: Any,
 ) -> dict:
     """A worker's task (module level, so a spawned worker can import it); ``plume``: the
-    summary of the group's measured virtual plume, the start region's width."""
+    summary of the group's measured virtual plume, the start region's width. The rows come
+    back as flights.csv lines (``columns``), formatted here, beside the other workers, rather
+    than by the one process collecting every batch (and a text is cheaper to send)."""
     widths = None if plume is None else (np.array(plume["x_m"]), np.array(plume["half_width_m"]))
-    return run_batch(spec, group, batch, seed, on_progress=on_progress, start_half_width=widths)
+    res = run_batch(spec, group, batch, seed, on_progress=on_progress, start_half_width=widths)
+    res["csv"] = batch_csv(res.pop("rows"), spec, group, columns)
+    return res
 
 
 def _measure_task(
@@ -339,7 +349,11 @@ def _jobs(exps: list[_Experiment]) -> tuple[list[Job], dict]:
                     -cost,
                     -weight[i],
                     len(batches),
-                    Job(("batch", i, b.index), _run_batch_task, (e.spec, g, b, e.seed, plume)),
+                    Job(
+                        ("batch", i, b.index),
+                        _run_batch_task,
+                        (e.spec, g, b, e.seed, plume, e.store.columns),
+                    ),
                 )
             )
     return measures + [j for *_, j in sorted(batches, key=lambda t: t[:3])], plume_of

@@ -60,6 +60,18 @@ def row_csv(rows: list[dict], columns: list[str], header: bool) -> str:
     return buf.getvalue()
 
 
+def batch_csv(rows: list[dict], spec: ExperimentSpec, group: Group, columns: list[str]) -> str:
+    """A batch's rows of ``group`` as lines of flights.csv (``columns``: the experiment's,
+    :func:`flight_columns`): the experiment's name and the group's swept values added.
+    Made where the batch ran, so the process collecting the batches only writes text."""
+    swept = columns[2 : columns.index("field")]
+    for r in rows:
+        r["experiment"] = spec.name
+        for k in swept:
+            r[k] = fmt_value(group.applied[k]) if k in group.applied else ""
+    return row_csv(rows, columns, header=False)
+
+
 def atomic_write(path: Path, text: str) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(text)
@@ -124,10 +136,12 @@ class Store:
         return len(self.finished()) == len(self.batches)
 
     def add(self, result: dict) -> None:
-        """Keep one finished batch (``run_batch``'s result)."""
+        """Keep one finished batch (``run_batch``'s result, its rows or, made by the worker,
+        their ``csv`` lines: :func:`batch_csv`)."""
         b = self.batches[result["batch"]]
-        rows = self._decorate(result["rows"], self.groups[b.group])
-        text = row_csv(rows, self.columns, header=False)
+        text = result.get("csv")
+        if text is None:
+            text = batch_csv(result["rows"], self.spec, self.groups[b.group], self.columns)
         atomic_write(self._part(b.index, ".csv"), text)
         atomic_write(self._part(b.index, ".paths.json"), json.dumps(result["paths"]))
         # The marker, written last: the batch is complete. It records the batch's compute time.
@@ -135,14 +149,6 @@ class Store:
         if self._fh is not None:
             self._fh.write(text)
             self._fh.flush()
-
-    def _decorate(self, rows: list[dict], group: Group) -> list[dict]:
-        swept = self.columns[2 : self.columns.index("field")]
-        for r in rows:
-            r["experiment"] = self.spec.name
-            for k in swept:
-                r[k] = fmt_value(group.applied[k]) if k in group.applied else ""
-        return rows
 
     def assemble(self, only: set[int] | None = None) -> None:
         """flights.csv = header + the rows of the finished batches, in batch order."""
