@@ -48,11 +48,15 @@ def test_bench_cli_smoke(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
             "--out",
             str(tmp_path / "o"),
             "--no-hooks",
+            "--sweep-repeats",
+            "2",
         ]
     )
     assert rc == 0
     out = capsys.readouterr().out
     for label in (
+        "median sweep wall time (s)",
+        "wall time of each run (s)",
         "vectorised flier-steps/s (median of steps)",
         "brute-force flier-steps/s (median of steps)",
         "speed-up",

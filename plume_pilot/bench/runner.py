@@ -192,21 +192,49 @@ def _bench_runner(
 
 
 def bench_sweep(
-    paper_dir: Path, workers: int | None, out_dir: Path | None = None, kernel: str | None = None
+    paper_dir: Path,
+    workers: int | None,
+    out_dir: Path | None = None,
+    kernel: str | None = None,
+    repeats: int = 1,
 ) -> dict[str, Any]:
     """Wall time of every experiment file in ``paper_dir``, all outputs included; ``kernel``:
-    the concentration backend (``sim.kernels``) of this run and its forked workers."""
+    the concentration backend (``sim.kernels``) of this run and its forked workers. With
+    ``repeats`` > 1 the sweep runs that many times and the medians are reported beside each
+    run's figures: on a shared machine one run's wall time moves by 10 % from run to run."""
     from plume_pilot.experiment.runner import forget_measurements
 
     was = kernels.backend()
     if kernel is not None:
         kernels.set_backend(kernel)
-    # Each sweep measures its worlds' virtual plumes itself (none carried over from the last).
-    forget_measurements()
+    runs = []
     try:
-        return _bench_sweep(paper_dir, workers, out_dir)
+        for _ in range(repeats):
+            # Each sweep measures its worlds' virtual plumes itself (none carried over).
+            forget_measurements()
+            runs.append(_bench_sweep(paper_dir, workers, out_dir))
     finally:
         kernels.set_backend(was)
+    if repeats == 1:
+        return runs[0]
+    res = dict(runs[0])
+    for k in _PER_RUN:
+        res[k] = statistics.median(r[k] for r in runs)
+    res = {("median " + k if k in _PER_RUN else k): v for k, v in res.items()}
+    res["runs"] = repeats
+    res["wall time of each run (s)"] = ", ".join(f"{r['sweep wall time (s)']:.1f}" for r in runs)
+    res["CPU time of each run (s)"] = ", ".join(
+        f"{r['sweep CPU time, this process + workers (s)']:.1f}" for r in runs
+    )
+    return res
+
+
+_PER_RUN = (
+    "sweep wall time (s)",
+    "sweep CPU time, this process + workers (s)",
+    "cores busy on average",
+    "flights/s",
+)
 
 
 def _bench_sweep(paper_dir: Path, workers: int | None, out_dir: Path | None) -> dict[str, Any]:

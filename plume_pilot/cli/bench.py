@@ -36,6 +36,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="sweep worker processes (default: all cores)")
     p.add_argument("--no-sweep", action="store_true", help="skip the full-sweep wall time")
     p.add_argument(
+        "--sweep-repeats",
+        type=int,
+        default=3,
+        metavar="N",
+        help="runs of the compiled sweep; medians are reported beside each run (default: 3; "
+        "the numpy reference, ~6 min, runs once)",
+    )
+    p.add_argument(
         "--no-numpy-sweep",
         action="store_true",
         help="time the sweep with the compiled kernel only (default: also its numpy reference)",
@@ -117,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
 
     if getattr(args, "soak", False):
         return _run_soak(args)
-    for name in ("fields", "fliers", "steps", "brute_steps", "dask_flights", "dask_repeats"):
+    for name in ("fields", "fliers", "steps", "brute_steps", "dask_flights", "dask_repeats", "sweep_repeats"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
@@ -133,8 +141,9 @@ def run(args: argparse.Namespace) -> int:
             for k in kernels:
                 # The compiled run's outputs in DIR, the reference's in DIR/numpy_reference.
                 keep = args.out / "numpy_reference" if args.out is not None and k == "numpy" else args.out
-                res = bench_sweep(paper_dir, args.workers, keep, kernel=k)
-                walls[k] = res["sweep wall time (s)"]
+                repeats = args.sweep_repeats if k == "compiled" else 1
+                res = bench_sweep(paper_dir, args.workers, keep, kernel=k, repeats=repeats)
+                walls[k] = res.get("median sweep wall time (s)", res.get("sweep wall time (s)"))
                 _print_section(f"full paper sweep, {k} kernel", res, out)
         except ConfigError as e:
             print(f"error: {e}", file=sys.stderr)
@@ -142,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         if len(walls) > 1:
             _print_section(
                 "full paper sweep: compiled vs numpy reference",
-                {"speed-up (numpy wall / compiled wall)": walls["numpy"] / walls["compiled"]},
+                {"speed-up (numpy wall / compiled median wall)": walls["numpy"] / walls["compiled"]},
                 out,
             )
     if args.curves is not None:
