@@ -302,6 +302,32 @@ def retire_count(x, rel_t, t, coef, edges, limit, band):
     return n, 1
 
 
+# -- the puffs' step, shared with the runner's compiled batch loop ---------------------------
+@_jit
+def mean_wind(t, u0, a_m, p_m, g_start, g_hold, g_amp, phase, f):
+    """(U + U_g, V_m) of field ``f`` at ``t``, as ``sim.wind.WindField.mean``. Without
+    meandering, V_m is 0.0 where numpy's A * sin is +-0.0: the callers only ever add it to a
+    draw, never -0.0 (0.0 + scale * z), or to 0.0, so the sums are the same."""
+    gust = 0.0
+    for g in range(g_start.shape[1] - 1, -1, -1):
+        if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
+            gust = g_amp[f, g]
+            break
+    v = 0.0 if a_m == 0.0 else a_m * math.sin(2 * math.pi * t / p_m + phase[f])
+    return u0 + gust, v
+
+
+@_jit
+def advect_field(pxy, f, ps, n_p, draws, pos, rms_on, u, v, dt):
+    """Field ``f``'s live puffs ``ps..ps+n_p`` over ``dt`` (Eq. 2, explicit Euler) in the mean
+    wind (u, v) plus each puff's two draws from ``draws[f, pos:]``."""
+    for j in range(n_p):
+        du = draws[f, pos + 2 * j] if rms_on else 0.0
+        dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
+        pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
+        pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+
+
 # -- many steps of PuffField.step (the virtual-plume measurement, sim.stats) ----------------
 # lc (int64): first live puff, one past the last, next release index, step, steps to run,
 # next draw, end of the valid draws, puffs retired, next step to sample at (-1: none).
@@ -338,18 +364,8 @@ def advance(pxy, rel_t, lc, lf, g_start, g_hold, g_amp, phase, draws, coef, edge
         if n_p:
             pos = lc[ADV_POS]
             for f in range(n_f):
-                gust = 0.0
-                for g in range(g_start.shape[1] - 1, -1, -1):
-                    if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
-                        gust = g_amp[f, g]
-                        break
-                u = lf[ADV_U] + gust
-                v = lf[ADV_AM] * math.sin(2 * math.pi * t / lf[ADV_PM] + phase[f])
-                for j in range(n_p):
-                    du = draws[f, pos + 2 * j] if rms_on else 0.0
-                    dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
-                    pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
-                    pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+                u, v = mean_wind(t, lf[ADV_U], lf[ADV_AM], lf[ADV_PM], g_start, g_hold, g_amp, phase, f)
+                advect_field(pxy, f, ps, n_p, draws, pos, rms_on, u, v, dt)
             if rms_on:
                 lc[ADV_POS] = pos + 2 * n_p
         t = t + dt

@@ -126,25 +126,15 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
 )
 from plume_pilot.experiment._readings_kernel import _readings
 from plume_pilot.experiment._step_kernel import _decide_and_move, _open_block
-from sim._compiled import retire_count
+from sim._compiled import advect_field, mean_wind, retire_count
 
 _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
 def _mean_wind(t, cst, g_start, g_hold, g_amp, phase, f):
-    """(U + U_g, V_m) of field ``f`` at ``t``, as ``sim.wind.WindField.mean``."""
-    gust = 0.0
-    for g in range(g_start.shape[1] - 1, -1, -1):
-        if g_start[f, g] <= t and t < g_start[f, g] + g_hold[f, g]:
-            gust = g_amp[f, g]
-            break
-    u = cst[K_U] + gust
-    # Without meandering the reference's A * sin(...) is +-0.0, and v is only ever added to
-    # a draw, never -0.0 (0.0 + scale * z), or to 0.0: the sum is the same with 0.0.
-    a = cst[K_MEANDER_A]
-    v = 0.0 if a == 0.0 else a * math.sin(2 * math.pi * t / cst[K_MEANDER_P] + phase[f])
-    return u, v
+    """(U + U_g, V_m) of field ``f`` at ``t`` (``sim._compiled.mean_wind``)."""
+    return mean_wind(t, cst[K_U], cst[K_MEANDER_A], cst[K_MEANDER_P], g_start, g_hold, g_amp, phase, f)
 
 
 @_jit
@@ -283,11 +273,7 @@ def run(
             pos = lc[C_POS]
             for f in range(n_f):
                 u, v = _mean_wind(tp, cst, g_start, g_hold, g_amp, m_phase, f)
-                for j in range(n_p):
-                    du = draws[f, pos + 2 * j] if rms_on else 0.0
-                    dv = draws[f, pos + 2 * j + 1] if rms_on else 0.0
-                    pxy[f, ps + j, 0] = pxy[f, ps + j, 0] + (u + du) * dt
-                    pxy[f, ps + j, 1] = pxy[f, ps + j, 1] + (v + dv) * dt
+                advect_field(pxy, f, ps, n_p, draws, pos, rms_on, u, v, dt)
             if rms_on:
                 lc[C_POS] = pos + 2 * n_p
         lst[L_PUFF_T] = t_next
