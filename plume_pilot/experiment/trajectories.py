@@ -65,9 +65,12 @@ def blocks_for(n: int, n_steps: int) -> Blocks:
     n_blocks = n_steps // BLOCK_STEPS + 1
     rows = n_blocks * BLOCK_STEPS * n
     pool = getattr(_POOL, "pool", None)
-    if pool is None or pool.shape[0] < rows:
+    if rows == 0:
+        # Nothing kept (the first run of a batch flown twice): the thread's buffer stays.
+        pool = np.empty((1, 2))
+    elif pool is None or pool.shape[0] < rows:
         _POOL.pool = None  # the old one is freed before the new one is touched
         # Reserved, not touched: only the rows the blocks take are ever written.
-        pool = _POOL.pool = np.empty((max(rows, 1), 2))
+        pool = _POOL.pool = np.empty((rows, 2))
     col = np.empty((n_blocks, n), dtype=np.int64)
     return Blocks(pool, col, np.zeros(n_blocks, dtype=np.int64), np.zeros(n_blocks, dtype=np.int64))
