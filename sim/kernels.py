@@ -248,6 +248,20 @@ def normal_fill(rng: np.random.Generator, scale: float, out: np.ndarray) -> None
         out[:] = rng.normal(0.0, scale, out.size)
 
 
+def normals_fill(rngs: list[np.random.Generator], scale: float, out: np.ndarray) -> None:
+    """``out[f] = rngs[f].normal(0.0, scale, out.shape[1])`` for every field ``f`` (rows of
+    ``out`` contiguous), as :func:`normal_fill` field by field; compiled PCG64 generators are
+    drawn two at a time (``sim._pcg64``: the same numbers, a third faster)."""
+    if _backend == "compiled" and _jitted and out.shape[1] >= _COMPILED_DRAWS_MIN:
+        from sim import _pcg64
+
+        if _pcg64.supports(rngs):
+            _pcg64.normal_fill(rngs, scale, out)
+            return
+    for f, rng in enumerate(rngs):
+        normal_fill(rng, scale, out[f])
+
+
 # -- the dense sum, replicated --------------------------------------------------------------
 # exp(-760) ~ 1e-330 is a millionth of half the smallest denormal: it rounds to 0.
 _EXP_ZERO = 760.0
@@ -414,8 +428,7 @@ def advance_puffs(field: Any, dt_s: float, n_steps: int, samples: list[int], ret
             new = np.empty((n_f, left + filled))
             new[:, :left] = draws[:, pos:end]
             saved = [rng.bit_generator.state for rng in wind.rngs]
-            for f, rng in enumerate(wind.rngs):
-                normal_fill(rng, rms, new[f, left:])
+            normals_fill(wind.rngs, rms, new[:, left:])
             draws = new
             lc[c.ADV_POS], lc[c.ADV_END] = 0, left + filled
     sync()

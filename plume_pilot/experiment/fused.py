@@ -30,7 +30,7 @@ import numpy as np
 from plume_pilot.detector import DetectorParams
 from plume_pilot.experiment import trajectories
 from plume_pilot.navigation import CastVariant, NavigatorParams, Strategy
-from sim import _pcg64, kernels, retire
+from sim import kernels, retire
 from sim import plume as plume_mod
 from sim.config import WorldConfig
 from sim.plume import reference_concentration
@@ -53,16 +53,6 @@ def supported(world: WorldConfig, detector: DetectorParams) -> bool:
         and world.plume.advection is FluctuationModel.PER_STEP
         and detector.lag_s == 0
     )
-
-
-def _normals(rngs: list[np.random.Generator], scale: float, out: np.ndarray) -> None:
-    """``out[f] = rngs[f].normal(0, scale, out.shape[1])``: PCG64 fields drawn two at a time
-    (``sim._pcg64``), the same numbers."""
-    if _pcg64.supports(rngs):
-        _pcg64.normal_fill(rngs, scale, out)
-        return
-    for f, rng in enumerate(rngs):
-        kernels.normal_fill(rng, scale, out[f])
 
 
 def _nav_row(p: NavigatorParams) -> list[float]:
@@ -212,7 +202,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
         # Each field's next draws, refilled in place (no new arrays to fault in); small at
         # first, so a short run does not draw a whole block it never uses.
         draws = np.empty((n_f, _FIRST_DRAWS))
-        _normals(wind.rngs, rms, draws)
+        kernels.normals_fill(wind.rngs, rms, draws)
     else:
         draws = np.zeros((n_f, 2 * n_per + 2))
 
@@ -303,7 +293,7 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
                 draws = grown
             else:
                 draws[:, :left] = draws[:, pos:].copy()
-            _normals(wind.rngs, rms, draws[:, left:])
+            kernels.normals_fill(wind.rngs, rms, draws[:, left:])
             lc[fk.C_POS] = 0
         elif status == fk.ROOM:
             ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
