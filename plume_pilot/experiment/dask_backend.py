@@ -25,16 +25,14 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from plume_pilot.experiment.workers import Dep, Interrupts, Job
+from plume_pilot.experiment.workers import Interrupts, Job
 
 # How often this process looks for finished batches (and so for an interruption), s.
 _POLL_S = 0.2
 
 
-def _task(fn: Callable[..., Any], args: list, from_jobs: tuple[int, ...] = ()) -> tuple[Any, int]:
-    """On a worker: the batch, and the flights it reported (progress is told on arrival).
-    ``args[i]`` for ``i`` in ``from_jobs`` is another job's ``_task`` value (its result)."""
-    args = [a[0] if i in from_jobs else a for i, a in enumerate(args)]
+def _task(fn: Callable[..., Any], args: list) -> tuple[Any, int]:
+    """On a worker: the batch, and the flights it reported (progress is told on arrival)."""
     n = [0]
 
     def count(k: int) -> None:
@@ -112,51 +110,66 @@ class DaskBackend:
         interrupts: Interrupts,
     ) -> None:
         """Every job on the cluster, as :func:`~plume_pilot.experiment.workers.run_jobs_in_workers`:
-        a job's :class:`~plume_pilot.experiment.workers.Dep` arguments become the futures of
-        the jobs they name, so the scheduler starts it once they are done (on whichever
-        worker); earlier jobs first (priority)."""
+        a job is submitted once the jobs its :class:`~plume_pilot.experiment.workers.Dep`
+        arguments name are stored here, with their results as values; earlier jobs first
+        (priority).
+
+        Not as futures: the scheduler places a task that depends on another's result on the
+        worker holding it, so every batch of a world would run where its measurement ran
+        (work stealing did not move them: 4.5 vs 4.0 s busy on two workers, one idle at the
+        end). Tasks without dependencies are handed to workers as they free up."""
         if not jobs:
             return
         client = self.client
         run_id = uuid.uuid4().hex[:12]
         arrived: queue.Queue = queue.Queue()
-        futures: list[Any] = []
-        by_key: dict[Any, Any] = {}
-        for i, job in enumerate(jobs):
-            args = [by_key[a.key] if isinstance(a, Dep) else a for a in job.args]
-            from_jobs = tuple(k for k, a in enumerate(job.args) if isinstance(a, Dep))
-            fut = client.submit(
-                _task, job.fn, args, from_jobs, key=f"plume-pilot-{run_id}-{i}", pure=False, priority=-i
-            )
-            fut.add_done_callback(lambda f, i=i: arrived.put(i))
-            futures.append(fut)
-            by_key[job.key] = fut
+        futures: dict[int, Any] = {}
+        results: dict[Any, Any] = {}  # of the jobs others depend on
         needed = {d for j in jobs for d in j.deps}
+        finished: set[Any] = set()
+        waiting = list(range(len(jobs)))
+
+        def submit_ready() -> None:
+            for i in [i for i in waiting if all(d in finished for d in jobs[i].deps)]:
+                waiting.remove(i)
+                fut = client.submit(
+                    _task,
+                    jobs[i].fn,
+                    list(jobs[i].resolved(results)),
+                    key=f"plume-pilot-{run_id}-{i}",
+                    pure=False,
+                    priority=-i,
+                )
+                fut.add_done_callback(lambda f, i=i: arrived.put(i))
+                futures[i] = fut
+
         try:
-            left = len(futures)
+            submit_ready()
+            left = len(jobs)
             while left:
                 try:
                     i = arrived.get(timeout=_POLL_S)
                 except queue.Empty:
                     continue
-                fut = futures[i]
+                fut = futures.pop(i)
                 if fut.status != "finished":
                     exc = fut.exception() if fut.status == "error" else None
                     raise RuntimeError(
                         f"batch task {i} {fut.status} on the Dask cluster: {exc!r}\n{_traceback(fut)}"
                     ) from exc
                 res, n = fut.result()
-                futures[i] = None
-                if jobs[i].key not in needed:
-                    fut.release()
-                    by_key.pop(jobs[i].key, None)
+                fut.release()
                 left -= 1
                 on_progress(n)
                 with interrupts.deferred():
                     on_result(jobs[i], res)
+                key = jobs[i].key
+                if key in needed:
+                    results[key] = res
+                finished.add(key)
+                submit_ready()
         finally:
             with interrupts.held():
-                live = [f for f in futures if f is not None]
-                if live:
-                    client.cancel(live)
-                by_key.clear()
+                if futures:
+                    client.cancel(list(futures.values()))
+                futures.clear()
