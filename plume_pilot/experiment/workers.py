@@ -180,9 +180,12 @@ def run_jobs_in_workers(
     interrupts: Interrupts,
 ) -> None:
     """Every job in ``workers`` processes, started in list order as their dependencies are
-    met (a job's :class:`Dep` must be an earlier job). The parent hands out work as workers
-    free up, a job ahead per worker, so a worker never waits for the parent (writing a
-    report, say). ``on_result(job, result)`` and the rest as :func:`run_in_workers`."""
+    met (a job's :class:`Dep` must be an earlier job). The jobs up to the first one still
+    waiting for a dependency are all queued, so a worker never waits for the parent (writing
+    a report takes it up to 2 s; with two jobs queued per worker both workers had sat idle
+    0.5 s of a paper run); jobs past it only two per worker, to keep the workers busy
+    without losing the list's order. ``on_result(job, result)`` and the rest as
+    :func:`run_in_workers`."""
     ctx = multiprocessing.get_context()
     if ctx.get_start_method() == "fork":
         # Forked workers inherit the compiled kernels instead of each loading them.
@@ -205,13 +208,15 @@ def run_jobs_in_workers(
         def feed() -> None:
             nonlocal sent
             i = 0
-            while sent < ahead and i < len(waiting):
+            blocked = False  # past a job still waiting for a dependency
+            while i < len(waiting) and not (blocked and sent >= ahead):
                 job = waiting[i]
                 if all(d in finished for d in job.deps):
                     task_q.put((job.key, job.fn, job.resolved(results)))
                     waiting.pop(i)
                     sent += 1
                 else:
+                    blocked = True
                     i += 1
             if not waiting and not closed:
                 closed.append(True)
