@@ -289,3 +289,19 @@ def test_wilson_interval_known_values():
     assert math.isclose(lo, 0.7225, abs_tol=1e-4) and hi == 1.0
     lo, hi = wilson_interval(5, 10)
     assert math.isclose(lo, 0.2366, abs_tol=1e-4) and math.isclose(hi, 0.7634, abs_tol=1e-4)
+
+
+def test_a_figure_is_laid_out_and_drawn_once(tmp_path, monkeypatch) -> None:
+    """``Figure.tight_layout`` leaves a placeholder layout engine on the figure, for which
+    ``savefig`` lays the whole figure out again before drawing it; the report's figures are
+    drawn once each, with the tight layout applied."""
+    from matplotlib.figure import Figure
+
+    draws = []
+    orig = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, r: (draws.append(type(r).__name__), orig(self, r))[1])
+    s = _summary(report.TI_KEY, [(0.05, 0.9, 0.03), (0.3, 0.7, 0.03)])
+    name = report.fig_success(tmp_path, s, report.TI_KEY)
+    assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+    # One draw of the PNG; the layout's own measuring pass does not call Figure.draw.
+    assert draws == ["RendererAgg"]
