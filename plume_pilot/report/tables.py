@@ -172,12 +172,12 @@ def _baseline(
     baseline twin start at the same place and moment, so they are paired)."""
     if not base_started.any() or not started.any():
         return {"baseline_success_rate": None, "gain_over_baseline": None, "gain_ci95": None}
-    key = ("field", "flier")
-    s_idx = {tuple(flights[k][i] for k in key): i for i in np.nonzero(started)[0]}
-    b_idx = {tuple(flights[k][i] for k in key): i for i in np.nonzero(base_started)[0]}
-    common = sorted(set(s_idx) & set(b_idx))
-    si = np.array([s_idx[c] for c in common])
-    bi = np.array([b_idx[c] for c in common])
+    # Pairs by (field, flier), in that order: one integer key per flight.
+    flier = flights["flier"].astype(np.int64)
+    key = flights["field"].astype(np.int64) * (int(flier.max()) + 1) + flier
+    s_all, b_all = np.nonzero(started)[0], np.nonzero(base_started)[0]
+    common, i_s, i_b = np.intersect1d(key[s_all], key[b_all], return_indices=True)
+    si, bi = s_all[i_s], b_all[i_b]
     ok, base_ok = col[si], col[bi]
     field = flights["field"][si]
     rng = np.random.default_rng([BOOTSTRAP_SEED, group, int(round(radius_m * 1000))])
