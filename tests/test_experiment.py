@@ -485,8 +485,8 @@ def test_a_backend_without_jobs_gets_the_measurements_first(tmp_path: Path) -> N
 
 def test_batches_of_experiments_with_costlier_reports_run_first(tmp_path: Path, monkeypatch) -> None:
     """Among equal batches, the TI sweep's (four figures) are handed out before the
-    meandering sweep's (two), whatever the order of the files; and the weight the runner
-    orders by is the number of figures each report draws."""
+    meandering sweep's (two, and its half of Fig. 7), whatever the order of the files; and
+    the weight the runner orders by is the number of figures each report draws."""
     from plume_pilot import report
     from plume_pilot.experiment import runner
 
@@ -505,4 +505,41 @@ def test_batches_of_experiments_with_costlier_reports_run_first(tmp_path: Path, 
     dirs = runner.run_experiments([(s, g, tmp_path / s.name) for s, g in specs], workers=2)
     assert [k[1] for k in order] == [1, 1, 0, 0]
     for (spec, _), d in zip(specs, dirs, strict=True):
-        assert len(list(d.glob("*.png"))) == report.report_weight(list(spec.sweep))
+        shares_fig7 = list(spec.sweep)[0] in (report.MEANDER_KEY, report.GUST_KEY)
+        assert len(list(d.glob("*.png"))) + shares_fig7 == report.report_weight(list(spec.sweep))
+
+
+def test_the_combined_report_draws_fig7_once_meandering_and_gusts_are_in(tmp_path: Path) -> None:
+    """Fig. 7 is drawn as soon as its two experiments' reports are written, while a third
+    still flies; REPRODUCTION.md at the end is the one ``write_combined`` gives."""
+    from plume_pilot import report
+    from plume_pilot.experiment import runner
+
+    short = SMALL.replace("n_fields: 3", "n_fields: 2")
+    texts = {
+        "meander": short.replace(
+            "wind.turbulence_intensity: [0.05, 0.30]", "wind.meander_amplitude_m_s: [0.0, 0.1]"
+        ),
+        "gust": short.replace("wind.turbulence_intensity: [0.05, 0.30]", "wind.gust_amplitude: [0.0, 0.3]"),
+        "ti": short,
+    }
+    specs = [
+        load_spec(_write(tmp_path, t.replace("name: small", f"name: {n}"), f"{n}.yaml"))
+        for n, t in texts.items()
+    ]
+    out = tmp_path / "all"
+    combined = report.CombinedReport(out)
+    seen = []
+
+    def reported(d: Path) -> None:
+        combined.add(d)
+        seen.append((d.name, (out / "fig7_meandering_gusts.png").exists()))
+
+    dirs = runner.run_experiments([(s, g, out / s.name) for s, g in specs], workers=1, on_reported=reported)
+    # The TI sweep's batches run first (the costliest report), then meandering's and gusts'
+    # (in file order); Fig. 7 is drawn once the second of those is in.
+    assert seen == [("ti", False), ("meander", False), ("gust", True)]
+    combined.finish(dirs)
+    got = {p: (out / p).read_bytes() for p in ("REPRODUCTION.md", "fig7_meandering_gusts.png")}
+    report.write_combined(out, dirs)
+    assert got == {p: (out / p).read_bytes() for p in got}

@@ -249,8 +249,10 @@ def _bench_sweep(paper_dir: Path, workers: int | None, out_dir: Path | None) -> 
         cpu0 = _cpu_s()
         # As `plume-pilot experiment FILE...` runs them: one pool for all the files.
         prog = Progress(2 * n, min_interval_s=30.0)
-        dirs = run_experiments([(s, g, base / s.name) for s, g in loaded], workers=workers, progress=prog)
-        report.write_combined(base, dirs)
+        combined = report.CombinedReport(base)
+        items = [(s, g, base / s.name) for s, g in loaded]
+        dirs = run_experiments(items, workers=workers, progress=prog, on_reported=combined.add)
+        combined.finish(dirs)
         wall = time.perf_counter() - tic
         cpu = _cpu_s() - cpu0
     return {

@@ -77,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     dirs = []
     d = out
     backend = None
+    combined = None
     if args.scheduler:
         backend = DaskBackend(args.scheduler)
         try:
@@ -110,9 +111,12 @@ def run(args: argparse.Namespace) -> int:
             if len(loaded) == 1:
                 run_experiment(loaded[0][0], loaded[0][1], dirs[0], **kw)
             else:
-                # One pool for all the files: a file's batches start while another's finish.
+                # One pool for all the files: a file's batches start while another's finish,
+                # and the report over all of them draws each figure once its inputs are in.
                 d = out
-                run_experiments([(s, g, di) for (s, g), di in zip(loaded, dirs, strict=True)], **kw)
+                combined = report.CombinedReport(out)
+                items = [(s, g, di) for (s, g), di in zip(loaded, dirs, strict=True)]
+                run_experiments(items, on_reported=combined.add, **kw)
     except KeyboardInterrupt as e:
         # Ctrl-C, or the runner's own report of SIGINT/SIGTERM (a KeyboardInterrupt too).
         print(
@@ -131,6 +135,6 @@ def run(args: argparse.Namespace) -> int:
         if backend is not None:
             backend.close()
     if len(dirs) > 1 and not args.plume_stats:
-        report.write_combined(out, dirs)
+        (combined or report.CombinedReport(out)).finish(dirs)
     print(f"done: {out}", file=sys.stderr)
     return 0

@@ -18,6 +18,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -230,6 +231,7 @@ def run_experiments(
     stop_after_batches: int | None = None,
     make_report: bool = True,
     backend: Any = None,
+    on_reported: Callable[[Path], None] | None = None,
 ) -> list[Path]:
     """:func:`run_experiment` of several experiments ``(spec, groups, out_dir)`` in one pool
     of workers; returns their directories. Each world's virtual plume is measured once (a
@@ -238,7 +240,9 @@ def run_experiments(
     last batch is in, while the workers go on with the others': no core waits for one
     experiment to end before the next starts. The outputs are those of one
     :func:`run_experiment` per item, byte for byte (a batch's rows depend only on its seed and
-    fields). ``stop_after_batches`` counts batches over all the items, in their order."""
+    fields). ``stop_after_batches`` counts batches over all the items, in their order.
+    ``on_reported(out_dir)`` is called as each experiment's report is written (a report over
+    several, ``report.CombinedReport``, draws what it can while the others fly)."""
     t0 = time.monotonic()
     exps = []
     for spec, groups, out_dir in items:
@@ -284,6 +288,8 @@ def run_experiments(
                 e.store.add(res)
                 if make_report and e.store.complete():
                     _finish(e, t0)
+                    if on_reported is not None:
+                        on_reported(e.store.out)
 
             n_batches = len(todo_keys)
             if workers is None:
@@ -310,6 +316,8 @@ def run_experiments(
         if not e.reported and e.store.complete():
             if make_report:
                 _finish(e, t0)
+                if on_reported is not None:
+                    on_reported(e.store.out)
             else:
                 e.store.assemble()
     return [e.store.out for e in exps]

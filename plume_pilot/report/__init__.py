@@ -20,6 +20,7 @@ from plume_pilot.report.figures import (
     fig_velocity_field,
 )
 from plume_pilot.report.reproduction import (
+    CombinedReport,
     report_weight,
     reproduction_md,
     write_combined,
@@ -59,6 +60,7 @@ __all__ = [
     "fig_success_grid",
     "fig_velocity_field",
     "read_flights",
+    "CombinedReport",
     "report_weight",
     "reproduction_md",
     "success_series",

@@ -197,10 +197,12 @@ def group_table(name: str, s: dict) -> list[str]:
 
 # -- entry points ------------------------------------------------------------------------------
 def report_weight(sweep_keys: list[str]) -> int:
-    """How many figures :func:`write_experiment_outputs` draws for an experiment sweeping
-    ``sweep_keys``: its cost, most of it rendering, for a runner that orders work by it."""
+    """How many figures are drawn once an experiment sweeping ``sweep_keys`` is in: those of
+    :func:`write_experiment_outputs`, and for meandering and gusts the Fig. 7 they share
+    (:class:`CombinedReport`). Its cost, most of it rendering, for a runner that orders work
+    by it (an experiment finished early has its figures drawn while the others still fly)."""
     key = sweep_keys[0] if sweep_keys else None
-    return 1 + (key is not None) + 2 * (key == TI_KEY)
+    return 1 + (key is not None) + 2 * (key == TI_KEY) + (key in (MEANDER_KEY, GUST_KEY))
 
 
 def write_experiment_outputs(
@@ -261,22 +263,49 @@ def write_experiment_outputs(
 
 def write_combined(out: Path, dirs: list[Path]) -> None:
     """DIR/REPRODUCTION.md over several experiments, and Fig. 7 (meandering | gusts)."""
-    summaries = {}
+    combined = CombinedReport(out)
     for d in dirs:
+        combined.add(d)
+    combined.finish(dirs)
+
+
+class CombinedReport:
+    """The report over several experiments in ``out``, written as they finish: Fig. 7 as soon
+    as both the meandering and the gusts experiments are in (:meth:`add`, given each
+    experiment's directory once its own report is written), REPRODUCTION.md at the end."""
+
+    def __init__(self, out: Path) -> None:
+        self.out = Path(out)
+        self._fig7: dict[str, dict] = {}
+        self.fig7_drawn = False
+
+    def add(self, d: Path) -> None:
         p = Path(d) / "summary.json"
-        if p.exists():
-            s = json.loads(p.read_text())
-            summaries[s["experiment"]] = s
-    figures = []
-    me = next((s for s in summaries.values() if sweep_key(s) == MEANDER_KEY), None)
-    gu = next((s for s in summaries.values() if sweep_key(s) == GUST_KEY), None)
-    if me is not None and gu is not None:
-        fig_meandering_gusts(out, me, gu)
-        figures.append("fig7_meandering_gusts.png")
-    for name in summaries:
-        d = next(
-            Path(x) for x in dirs if json.loads((Path(x) / "summary.json").read_text())["experiment"] == name
-        )
-        for png in sorted(d.glob("fig*.png")):
-            figures.append(str(png.relative_to(out)))
-    (Path(out) / "REPRODUCTION.md").write_text(reproduction_md(summaries, figures))
+        if self.fig7_drawn or not p.exists():
+            return
+        s = json.loads(p.read_text())
+        key = sweep_key(s)
+        if key in (MEANDER_KEY, GUST_KEY) and key not in self._fig7:
+            self._fig7[key] = s
+        if len(self._fig7) == 2:
+            fig_meandering_gusts(self.out, self._fig7[MEANDER_KEY], self._fig7[GUST_KEY])
+            self.fig7_drawn = True
+
+    def finish(self, dirs: list[Path]) -> None:
+        """REPRODUCTION.md over ``dirs`` (in that order), and Fig. 7 if not yet drawn."""
+        summaries = {}
+        where = {}
+        for d in dirs:
+            p = Path(d) / "summary.json"
+            if p.exists():
+                s = json.loads(p.read_text())
+                summaries[s["experiment"]] = s
+                where.setdefault(s["experiment"], Path(d))
+        if not self.fig7_drawn:
+            for d in dirs:
+                self.add(d)
+        figures = ["fig7_meandering_gusts.png"] if self.fig7_drawn else []
+        for name in summaries:
+            for png in sorted(where[name].glob("fig*.png")):
+                figures.append(str(png.relative_to(self.out)))
+        (self.out / "REPRODUCTION.md").write_text(reproduction_md(summaries, figures))
