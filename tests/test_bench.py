@@ -74,11 +74,16 @@ def test_bench_both_kernels_agree_and_curves_are_written(tmp_path: Path) -> None
 
     res = bench.bench_runner(n_fields=2, n_fliers=3, steps=3, brute_steps=1, warm_s=8.0)
     assert res["same positions, compiled vs numpy, all steps"] is True
-    rows = cost_curves(fliers=(10,), release_periods_s=(2.0,), budget_s=0.0, out_dir=tmp_path)
+    rows = cost_curves(fliers=(10,), release_periods_s=(2.0,), budget_s=0.0, out_dir=tmp_path, repeats=2)
     assert {(r["curve"], r["backend"]) for r in rows} == {
         (c, b) for c in ("fliers", "puffs") for b in ("compiled", "numpy")
     }
     assert all(r["flier_steps_per_s"] > 0 and r["peak_rss_mb"] > 0 for r in rows)
+    # Two runs a point: the median of two lies between them.
+    assert all(r["rounds"] == 2 for r in rows)
+    assert all(
+        r["flier_steps_per_s_min"] <= r["flier_steps_per_s"] <= r["flier_steps_per_s_max"] for r in rows
+    )
     assert (tmp_path / "cost_curves.png").stat().st_size > 0
     assert len((tmp_path / "cost_curves.csv").read_text().splitlines()) == 1 + len(rows)
 

@@ -8,6 +8,11 @@ field is warmed up until puffs fill the start region, fliers are placed in the p
 step without its trajectory log) is timed step by step; the rate is from the median step.
 The number of live puffs is set through the release period (``plume.release_period_s``):
 puffs live ``max_age`` seconds whatever the period, so halving it doubles them.
+
+Each point is measured ``repeats`` times, in rounds over the whole grid (a slow phase of a
+shared machine then falls on different points), and its median rate is reported with the
+lowest and highest: one round alone once put the compiled kernel at 1.2 M flier-steps/s at
+51 puffs a field, where three more gave 2.1-2.5 M.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import csv
 import dataclasses
 import multiprocessing
 import resource
+import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -107,15 +113,30 @@ def cost_curves(
     backends: tuple[str, ...] = ("compiled", "numpy"),
     budget_s: float = 2.0,
     out_dir: Path | None = None,
+    repeats: int = 3,
 ) -> list[dict]:
-    """Both curves for every backend; with ``out_dir``, also ``cost_curves.csv`` and
-    ``cost_curves.png`` there. Rows carry ``curve`` = ``fliers`` or ``puffs``."""
+    """Both curves for every backend, each point the median of ``repeats`` rounds (with
+    ``flier_steps_per_s_min``/``_max``; peak memory the largest); with ``out_dir``, also
+    ``cost_curves.csv`` and ``cost_curves.png`` there. Rows carry ``curve`` = ``fliers`` or
+    ``puffs``."""
+    if repeats < 1:
+        raise ValueError(f"repeats: must be >= 1, got {repeats}")
+    grid = [(b, "fliers", n, 1.0) for b in backends for n in fliers]
+    grid += [(b, "puffs", PUFF_CURVE_FLIERS, p) for b in backends for p in release_periods_s]
+    runs: list[list[dict]] = [[] for _ in grid]
+    for _ in range(repeats):
+        for i, (b, _curve, n, p) in enumerate(grid):
+            runs[i].append(measure_point(b, n, p, budget_s))
     rows = []
-    for b in backends:
-        for n in fliers:
-            rows.append({"curve": "fliers", **measure_point(b, n, 1.0, budget_s)})
-        for p in release_periods_s:
-            rows.append({"curve": "puffs", **measure_point(b, PUFF_CURVE_FLIERS, p, budget_s)})
+    for (_b, curve, _n, _p), rs in zip(grid, runs, strict=True):
+        rates = [r["flier_steps_per_s"] for r in rs]
+        row = {"curve": curve, **rs[0]}
+        row["flier_steps_per_s"] = statistics.median(rates)
+        row["flier_steps_per_s_min"] = min(rates)
+        row["flier_steps_per_s_max"] = max(rates)
+        row["peak_rss_mb"] = max(r["peak_rss_mb"] for r in rs)
+        row["rounds"] = len(rs)
+        rows.append(row)
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -143,7 +164,12 @@ def plot_curves(rows: list[dict], path: Path) -> None:
         ):
             rs = [r for r in rows if r["curve"] == curve and r["backend"] == b]
             x = [r[xkey] for r in rs]
-            ax[0, col].loglog(x, [r["flier_steps_per_s"] for r in rs], "o-", label=b)
+            med = np.array([r["flier_steps_per_s"] for r in rs])
+            lo = med - np.array([r.get("flier_steps_per_s_min", r["flier_steps_per_s"]) for r in rs])
+            hi = np.array([r.get("flier_steps_per_s_max", r["flier_steps_per_s"]) for r in rs]) - med
+            ax[0, col].errorbar(x, med, yerr=[lo, hi], fmt="o-", capsize=3, label=b)
+            ax[0, col].set_xscale("log")
+            ax[0, col].set_yscale("log")
             ax[1, col].loglog(x, [r["peak_rss_mb"] for r in rs], "o-", label=b)
             ax[1, col].set_xlabel(xlabel)
     ax[0, 0].set_ylabel("flier-steps/s")
@@ -151,7 +177,11 @@ def plot_curves(rows: list[dict], path: Path) -> None:
     for a in ax.ravel():
         a.grid(True, which="both", alpha=0.3)
         a.legend()
-    fig.suptitle("Vectorised runner step (experiment.advance), TI 0.15")
+    n_rounds = max(r.get("rounds", 1) for r in rows)
+    fig.suptitle(
+        f"Vectorised runner step (experiment.advance), TI 0.15: median of {n_rounds} runs, "
+        "bars lowest to highest"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -162,7 +192,9 @@ def curve_table(rows: list[dict]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for r in rows:
         x = f"{r['fliers']} fliers" if r["curve"] == "fliers" else f"{r['puffs_per_field']} puffs/field"
+        spread = f"({r['flier_steps_per_s_min'] / 1e6:.2f}-{r['flier_steps_per_s_max'] / 1e6:.2f} M)"
         out[f"{r['curve']:<6} {x:<16} {r['backend']:<8}"] = (
-            f"{r['flier_steps_per_s']:>12,.0f} flier-steps/s  {r['peak_rss_mb']:>7,.0f} MB peak RSS"
+            f"{r['flier_steps_per_s']:>12,.0f} flier-steps/s {spread:<13} "
+            f"{r['peak_rss_mb']:>7,.0f} MB peak RSS"
         )
     return out

@@ -65,6 +65,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="fliers of the fliers curve (default: 10 100 1000 10000 100000)",
     )
     p.add_argument(
+        "--curve-repeats",
+        type=int,
+        default=3,
+        metavar="N",
+        help="runs of every cost-curve point (each in a fresh process, in rounds over the grid); "
+        "the median is reported with the lowest and highest (default: 3)",
+    )
+    p.add_argument(
         "--dask",
         action="store_true",
         help="measure a ~20,000-flight file on a local Dask cluster of 1 and 2 workers",
@@ -125,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
 
     if getattr(args, "soak", False):
         return _run_soak(args)
-    for name in ("fields", "fliers", "steps", "brute_steps", "dask_flights", "dask_repeats", "sweep_repeats"):
+    counts = ("fields", "fliers", "steps", "brute_steps", "dask_flights", "dask_repeats", "sweep_repeats")
+    for name in (*counts, "curve_repeats"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
@@ -155,7 +164,9 @@ def run(args: argparse.Namespace) -> int:
                 out,
             )
     if args.curves is not None:
-        rows = cost_curves(fliers=tuple(args.curve_fliers or FLIERS), out_dir=args.curves)
+        rows = cost_curves(
+            fliers=tuple(args.curve_fliers or FLIERS), out_dir=args.curves, repeats=args.curve_repeats
+        )
         _print_section(f"cost curves (also {args.curves}/cost_curves.csv, .png)", curve_table(rows), out)
     if args.dask:
         _print_section(
