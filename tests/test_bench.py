@@ -117,3 +117,17 @@ def test_bench_empty_paper_dir_exits_2(tmp_path: Path, capsys: pytest.CaptureFix
     )
     assert rc == 2
     assert "no experiment files" in capsys.readouterr().err
+
+
+def test_readme_cluster_settings_are_the_bench_dask_settings() -> None:
+    """The README's distributed.yaml for a cluster sets what the bench's local cluster runs with."""
+    pytest.importorskip("distributed")
+    import dask
+    import yaml
+
+    from plume_pilot.bench.dask import QUIET_DASK
+
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    block = text.split("QUIET_DASK", 1)[1].split("```yaml\n", 1)[1].split("```", 1)[0]
+    with dask.config.set(yaml.safe_load(block)):
+        assert {k: dask.config.get(k) for k in QUIET_DASK} == QUIET_DASK

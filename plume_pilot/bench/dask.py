@@ -2,9 +2,10 @@
 single-threaded worker processes (``distributed.LocalCluster``), through the same
 ``DaskBackend`` as ``plume-pilot experiment --scheduler``.
 
-Timed: ``run_experiment`` with the report left out (``make_report=False``: figures are drawn
-by the submitting process, whatever the cluster), after the workers are up and have loaded
-the compiled kernels. The two runs' ``flights.csv`` must be the same bytes.
+The cluster runs with Dask's monitors slowed (:data:`QUIET_DASK`). Timed: ``run_experiment``
+with the report left out (``make_report=False``: figures are drawn by the submitting process,
+whatever the cluster), after the workers are up and have loaded the compiled kernels. The two
+runs' ``flights.csv`` must be the same bytes.
 """
 
 from __future__ import annotations
@@ -20,6 +21,20 @@ from typing import Any
 from plume_pilot.experiment import ExperimentSpec, Progress, resolve_groups, run_experiment
 from plume_pilot.experiment.dask_backend import DaskBackend
 from plume_pilot.experiment.spec import make_batches
+
+# Dask's own monitors, slowed or off for a compute-bound sweep: the statistical profiler
+# (a stack sample every 10 ms), the event-loop tick (20 ms), the memory and system monitors,
+# and work stealing (batches are queued on the scheduler and handed out as workers free up).
+# With the defaults a lone worker used 1.04 cores and the submitting process 0.5-0.9 s CPU
+# a run; with these, 1.00 and 0.34-0.46 s (four pairs in turn). README: the same settings
+# for a cluster.
+QUIET_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "200ms",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.scheduler.work-stealing": False,
+}
 
 
 def scaling_spec(n_flights: int = 20_000, time_limit_s: float = 120.0) -> ExperimentSpec:
@@ -48,6 +63,7 @@ def bench_dask(
     """Each worker count ``repeats`` times, in turn (1, 2, 1, 2, ...) so that a change of
     the machine's load falls on both; medians, and the median of the pairs' ratios."""
     try:
+        import dask
         from distributed import LocalCluster
     except ImportError:
         return {"skipped": "distributed is not installed (pip install 'plume-pilot[dask]')"}
@@ -65,6 +81,7 @@ def bench_dask(
     with tempfile.TemporaryDirectory() as tmp:
         for _, w in itertools.product(range(repeats), workers):
             with (
+                dask.config.set(QUIET_DASK),
                 LocalCluster(
                     n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None
                 ) as cluster,
