@@ -64,3 +64,30 @@ def test_dependent_jobs_are_submitted_after_their_dependencies_are_stored_with_v
         ("stored", "b1", 40),
     ]
     assert sum(n) == 3
+
+
+def _add(a: int, b: int, on_progress: Any) -> int:
+    return a + b
+
+
+def test_a_job_with_two_dependencies_is_submitted_once_after_both() -> None:
+    log: list = []
+    backend = DaskBackend("tcp://127.0.0.1:1")
+    backend._client = _Client(log)
+    jobs = [
+        Job("m1", _double, (1,)),
+        Job("m2", _double, (2,)),
+        Job("b", _add, (Dep("m1"), Dep("m2"))),
+        Job("c", _double, (3,)),
+    ]
+    got: dict = {}
+    backend.run_jobs(jobs, lambda job, res: got.update({job.key: res}), lambda n: None, Interrupts())
+    submits = [e for e in log if e[0] == "submit"]
+    # The independent jobs go at once, in order; "b" once, with both values.
+    assert submits == [
+        ("submit", "0", [1]),
+        ("submit", "1", [2]),
+        ("submit", "3", [3]),
+        ("submit", "2", [2, 4]),
+    ]
+    assert got == {"m1": 2, "m2": 4, "b": 6, "c": 6}

@@ -125,13 +125,15 @@ class DaskBackend:
         arrived: queue.Queue = queue.Queue()
         futures: dict[int, Any] = {}
         results: dict[Any, Any] = {}  # of the jobs others depend on
-        needed = {d for j in jobs for d in j.deps}
-        finished: set[Any] = set()
-        waiting = list(range(len(jobs)))
+        # Per job, its dependencies not yet stored; per key, the jobs waiting for it.
+        missing = [len(set(j.deps)) for j in jobs]
+        dependents: dict[Any, list[int]] = {}
+        for i, j in enumerate(jobs):
+            for d in set(j.deps):
+                dependents.setdefault(d, []).append(i)
 
-        def submit_ready() -> None:
-            for i in [i for i in waiting if all(d in finished for d in jobs[i].deps)]:
-                waiting.remove(i)
+        def submit(ready: list[int]) -> None:
+            for i in ready:
                 fut = client.submit(
                     _task,
                     jobs[i].fn,
@@ -144,7 +146,7 @@ class DaskBackend:
                 futures[i] = fut
 
         try:
-            submit_ready()
+            submit([i for i in range(len(jobs)) if missing[i] == 0])
             left = len(jobs)
             while left:
                 try:
@@ -164,10 +166,11 @@ class DaskBackend:
                 with interrupts.deferred():
                     on_result(jobs[i], res)
                 key = jobs[i].key
-                if key in needed:
+                if key in dependents:
                     results[key] = res
-                finished.add(key)
-                submit_ready()
+                    for k in dependents[key]:
+                        missing[k] -= 1
+                    submit([k for k in dependents[key] if missing[k] == 0])
         finally:
             with interrupts.held():
                 if futures:
