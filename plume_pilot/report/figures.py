@@ -44,7 +44,8 @@ def _figure(**kw: Any) -> Any:
 def _save(fig: Any, path: Path) -> None:
     """Tight layout, then the PNG. The layout is applied without installing it on the figure
     (what ``Figure.tight_layout`` leaves), which made ``savefig`` lay the figure out a second
-    time before drawing it: a third of the report's rendering time, the same pixels."""
+    time before drawing it: the four paper reports took 3.6 s CPU with it, 3.1 s without, for
+    the same pixels."""
     from matplotlib.layout_engine import TightLayoutEngine
 
     TightLayoutEngine().execute(fig)
