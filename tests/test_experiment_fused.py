@@ -8,8 +8,6 @@ grid sum of the measurement.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
@@ -22,14 +20,6 @@ from sim.config import WorldConfig
 from sim.plume import PlumeParams, PuffField, reference_threshold
 from sim.stats import measure_virtual_plume
 from sim.wind import WindField, WindParams
-
-
-@pytest.fixture
-def backend() -> Iterator[None]:
-    was = kernels.backend()
-    yield
-    kernels.set_backend(was)
-
 
 CASES = {
     # Low TI: ~200 dense, overlapping puffs per field; high TI: wide puffs.

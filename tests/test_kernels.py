@@ -7,8 +7,6 @@ far inside the exact band); whole flights identical, byte for byte, with meander
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
@@ -17,14 +15,6 @@ from sim import kernels
 from sim.config import WorldConfig
 from sim.plume import _EXACT_BAND, PuffField, reference_concentration
 from sim.wind import WindField, WindParams
-
-
-@pytest.fixture
-def backend() -> Iterator[None]:
-    """Restore the process's backend after a test switches it."""
-    was = kernels.backend()
-    yield
-    kernels.set_backend(was)
 
 
 def _field(wind: WindParams, n_fields: int, t_s: float, seed: int) -> PuffField:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
@@ -12,15 +10,6 @@ from sim.plume import PlumeParams, PuffField
 from sim.wind import WindField, WindParams
 
 DT_S = 0.05
-
-
-@pytest.fixture
-def compiled() -> Iterator[None]:
-    was = kernels.backend()
-    kernels.set_backend("compiled")
-    kernels.warm_up()
-    yield
-    kernels.set_backend(was)
 
 
 def _pair(wind: WindParams, plume: PlumeParams, seed: int) -> tuple[PuffField, PuffField]:

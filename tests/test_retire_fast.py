@@ -3,21 +3,12 @@ gathered by a scan, no sort) retires exactly the puffs numpy's count does."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
 from sim import kernels, retire
 from sim.plume import PlumeParams, PuffField
 from sim.wind import WindField, WindParams
-
-
-@pytest.fixture
-def backend() -> Iterator[None]:
-    was = kernels.backend()
-    yield
-    kernels.set_backend(was)
 
 
 @pytest.mark.parametrize(

@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
 from sim import kernels, stats
 from sim.plume import PlumeParams, PuffField, reference_threshold
 from sim.wind import WindField, WindParams
-
-
-@pytest.fixture
-def compiled() -> Iterator[None]:
-    was = kernels.backend()
-    kernels.set_backend("compiled")
-    kernels.warm_up()
-    yield
-    kernels.set_backend(was)
 
 
 def _views(wind: WindParams, plume: PlumeParams, n_f: int = 3) -> tuple[PuffField, list[PuffField]]:
