@@ -21,6 +21,7 @@ from plume_pilot.mission import (
     mission_from_dict,
     sweep_waypoint,
 )
+from plume_pilot.mission.sweep import bounded_advance_m
 from plume_pilot.navigation import Strategy
 from plume_pilot.vehicle.fake import FakeVehicle
 
@@ -204,6 +205,59 @@ def test_a_plume_lost_near_the_source_is_swept_for_downwind():
     assert later and later[-1].east_m > last.east_m + 2.0  # it swept on downwind
 
 
+def test_a_bounded_sweep_turns_round_at_its_bounds():
+    # Upwind 2 m a leg, stopping at 5 m upwind and 6 m downwind of the origin for one leg.
+    assert [bounded_advance_m(2.0, k, True, 5.0, 6.0) for k in range(12)] == [
+        2.0, 4.0, 5.0, 3.0, 1.0, -1.0, -3.0, -5.0, -6.0, -4.0, -2.0, 0.0,
+    ]  # fmt: skip
+    assert [bounded_advance_m(2.0, k, False, 5.0, 3.0) for k in range(6)] == [-2.0, -3.0, -1.0, 1.0, 3.0, 5.0]
+    # No bound on one side: it advances for good there, as the unbounded sweep does.
+    cfg = SweepConfig(width_m=10.0, leg_upwind_m=2.0)
+    sw = CrosswindSweep(cfg, (0.0, 0.0), 0.0, downwind_max_m=4.0)
+    for k in range(6):
+        sw.leg = k
+        assert sw.advance_m() == sweep_waypoint(cfg, k)[1]
+
+
+def test_the_plume_lost_sweep_turns_back_downwind_past_the_most_upwind_detection():
+    def odour(t, ned):  # a strip north of the start, only at first: nothing to find again
+        return 10.0 if ned[0] >= 3.0 and t < 15.0 else 0.0
+
+    m = _mission()
+    pl = dataclasses.replace(
+        m.plume_lost,
+        after_s=8.0,
+        action=LostAction.SWEEP,
+        sweep_upwind_limit_m=3.0,
+        sweep_downwind_limit_m=4.0,
+    )
+    m = dataclasses.replace(m, plume_lost=pl, max_mission_time_s=300.0)
+    r, samples = _fly(m, odour)
+    det = [s for s in samples if s.detected]
+    most_upwind_east = min(s.east_m for s in det)  # the wind blows east: upwind is west
+    # The vehicle surged on upwind of the strip before the plume was declared lost: the sweep
+    # brings it back within the bound in its first legs.
+    t_lost = det[-1].t_s + 8.0
+    later = [s for s in samples if s.phase == "SWEEP" and s.t_s > t_lost + 20.0]
+    assert r.plume.sweep.origin_ne_m == pytest.approx((det[-1].north_m, det[-1].east_m), abs=0.1)
+    # Never more than the bound (and the waypoint tolerance) upwind of the most upwind detection...
+    assert min(s.east_m for s in later) >= most_upwind_east - 3.0 - 0.35
+    # ...it reached that bound, then swept back downwind to 4 m beyond the newest detection.
+    assert min(s.east_m for s in later) <= most_upwind_east - 3.0 + 0.35
+    assert max(s.east_m for s in later) == pytest.approx(det[-1].east_m + 4.0, abs=0.35)
+    # The unbounded sweep flies on upwind instead.
+    m2 = dataclasses.replace(m, plume_lost=dataclasses.replace(pl, sweep_upwind_limit_m=None))
+    _, s2 = _fly(m2, odour)
+    assert min(s.east_m for s in s2) < most_upwind_east - 10.0
+
+
+def test_bad_sweep_limits_are_refused_naming_the_key():
+    with pytest.raises(Exception, match="plume_lost.sweep_upwind_limit_m"):
+        mission_from_dict({"plume_lost": {"sweep_upwind_limit_m": -1}}, "m.yaml")
+    with pytest.raises(Exception, match="plume_lost.sweep_downwind_limit_m"):
+        mission_from_dict({"plume_lost": {"sweep_downwind_limit_m": "far"}}, "m.yaml")
+
+
 def test_the_sweep_action_needs_a_sweep():
     with pytest.raises(Exception, match="plume_lost.action: sweep needs search.sweep"):
         mission_from_dict({"plume_lost": {"action": "sweep"}}, "m.yaml")
@@ -374,9 +428,15 @@ def test_short_field_campaign_end_to_end(tmp_path, capsys):
     for i, r in enumerate(rows):
         assert r["arrival"] in ("correct", "false", "missed", "none")
         assert r["ideal_outcome"] and r["upwind_outcome"] and r["error"] == ""
+        # The straight-upwind baseline through the full loop: its own SITL flight and logs.
+        assert r["upwind_sitl_outcome"] and r["upwind_sitl_arrival"] in ("correct", "false", "missed", "none")
+        up = list(csv.DictReader((out / "flights" / f"f{i:04d}" / "upwind" / "trajectory.csv").open()))
+        assert {t["nav_phase"] for t in up} <= {"WAIT", "IN_PUFF", "SURGE"}  # never casts
         assert float(r["sim_s"]) > 30.0
         traj = list(csv.DictReader((out / "flights" / f"f{i:04d}" / "trajectory.csv").open()))
         assert "SWEEP" in {t["phase"] for t in traj}  # it started outside the plume and swept
     s = json.loads((out / "summary.json").read_text())
     assert s["flights"] == 2 and set(s["full_minus_upwind"]) == {"0.5", "1", "2"}
+    assert set(s["full_minus_upwind_sitl"]) == {"0.5", "1", "2"} and s["kinds"]["upwind_sitl"]["flights"] == 2
+    assert "straight upwind (SITL)" in (out / "summary.md").read_text()
     assert [g["value"] for g in s["by"]["cast"]] == ["paper", "centred"]

@@ -25,5 +25,8 @@ grid:
 flights: 216
 seed: 9000
 sitl: {mode: auto, speed: 10}
+# The straight-upwind baseline is also flown through the full loop: the same vehicle, wind
+# estimate, sensor, sweep and rules, only the strategy differs.
+sitl_baseline: true
 # The mission is told its sensor's rise and decay, as a user who knows their sensor configures it.
 mission_knows_sensor_lag: true

@@ -155,8 +155,18 @@ def install_worker_handlers() -> None:
     signal.signal(signal.SIGTERM, _on_sigterm)
 
 
-def fly_full_loop(flight: Flight, out: Path, sitl_mode: str, speed: float, arrival_radius_m: float) -> dict:
-    """The real pilot against a SITL subprocess; logs in ``out``."""
+def upwind_mission(mission: Mission) -> Mission:
+    """``mission`` with the navigator's straight-upwind strategy: its sweep, rules and
+    arrival unchanged."""
+    nav = dataclasses.replace(mission.strategy.navigator, strategy=Strategy.UPWIND)
+    return dataclasses.replace(mission, strategy=dataclasses.replace(mission.strategy, navigator=nav))
+
+
+def fly_full_loop(
+    flight: Flight, out: Path, sitl_mode: str, speed: float, arrival_radius_m: float, *, upwind: bool = False
+) -> dict:
+    """The real pilot against a SITL subprocess; logs in ``out``. ``upwind``: the
+    straight-upwind baseline flown the same way (same world seed, vehicle and sensors)."""
     from plume_pilot.sensors import OdourVehicle, UdpOdourSource
     from plume_pilot.sensors.wind import parse_wind_datagram
     from plume_pilot.vehicle.mavlink import MavlinkVehicle
@@ -165,7 +175,7 @@ def fly_full_loop(flight: Flight, out: Path, sitl_mode: str, speed: float, arriv
     scen_path = out / "scenario.yaml"
     scen_path.write_text(scenario_yaml(flight.scenario))
     truth = out / "truth.jsonl"
-    m = flight.mission
+    m = upwind_mission(flight.mission) if upwind else flight.mission
     fs = m.failsafes
     backstop = m.max_mission_time_s + fs.arm_timeout_s + fs.takeoff_timeout_s + fs.land_timeout_s
     kwargs: dict = {

@@ -14,11 +14,16 @@ from pathlib import Path
 import numpy as np
 
 from plume_pilot.campaign.spec import Campaign
-from plume_pilot.campaign.store import KINDS, success_key
+from plume_pilot.campaign.store import kinds, success_key
 from plume_pilot.report.tables import BOOTSTRAP_SEED, gain_interval, wilson_interval
 
 ARRIVALS = ("correct", "false", "missed", "none")
-_KIND_LABEL = {"full": "full loop (SITL)", "ideal": "ideal vehicle", "upwind": "straight upwind (ideal)"}
+_KIND_LABEL = {
+    "full": "full loop (SITL)",
+    "ideal": "ideal vehicle",
+    "upwind": "straight upwind (ideal)",
+    "upwind_sitl": "straight upwind (SITL)",
+}
 
 
 def _stats(xs: list[float]) -> dict:
@@ -65,7 +70,8 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
     """summary.json's content."""
     radii = [float(r) for r in campaign.scenario.radii_m]
     ar = campaign.spec.arrival_radius_m
-    blocks = {k: _block([r[k] for r in records if k in r], radii, ar) for k in KINDS}
+    ks = kinds(campaign)
+    blocks = {k: _block([r[k] for r in records if k in r], radii, ar) for k in ks}
     full = blocks["full"]
     fulls = [r["full"] for r in records]
     walls = [f["wall_s"] for f in fulls]
@@ -86,6 +92,14 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
         # What the autopilot, wind estimate and sensor cost; and the gain over flying upwind.
         "full_minus_ideal": paired_difference(records, "ideal", radii),
         "full_minus_upwind": paired_difference(records, "upwind", radii),
+        **(
+            {
+                "upwind_sitl_success": blocks["upwind_sitl"]["success"],
+                "full_minus_upwind_sitl": paired_difference(records, "upwind_sitl", radii),
+            }
+            if "upwind_sitl" in ks
+            else {}
+        ),
         "kinds": blocks,
         "failsafes": dict(Counter(fs for f in fulls for fs in f["failsafes"])),
         "errors": sum(1 for f in fulls if f["error"]),
@@ -99,7 +113,7 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
         "wall_s_per_flight": {**_stats(walls), "mean": float(np.mean(walls)) if walls else None},
         # Wall time of every flight (full loop, ideal, baseline), whichever invocation flew it;
         # and of this invocation (less than the campaign's after a resume).
-        "flights_wall_s_total": float(sum(r[k]["wall_s"] for r in records for k in KINDS if k in r)),
+        "flights_wall_s_total": float(sum(r[k]["wall_s"] for r in records for k in ks if k in r)),
         "invocation_wall_s": wall_s,
         "by": {},
     }
@@ -112,7 +126,7 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
                 "value": v,
                 **{
                     k: _block([r[k] for r in records if r["cell"][key] == v and k in r], radii, ar)
-                    for k in KINDS
+                    for k in ks
                 },
             }
             for v in values
@@ -166,11 +180,17 @@ def markdown(summary: dict, campaign: Campaign) -> str:
         f"{ar:g} m = closest approach during the search. Arrival: correct = declared and within "
         f"{ar:g} m, false = declared but never within, missed = within but not declared. Final "
         "distance: to the source at the end of the search (m); est. error: the pilot's source "
-        "estimate (m). The ideal vehicle and the upwind baseline fly the same world seeds.",
+        "estimate (m). The ideal vehicle and the upwind baseline fly the same world seeds"
+        + (
+            "; straight upwind (SITL) flies the full loop's vehicle, wind, sensor, sweep and rules "
+            "with the upwind strategy."
+            if "upwind_sitl" in summary["kinds"]
+            else "."
+        ),
         "",
         *_header("flight", radii, ar),
     ]
-    for k in KINDS:
+    for k in summary["kinds"]:
         lines.append(_row(_KIND_LABEL[k], summary["kinds"][k], radii, ar))
     lines += [
         "",
@@ -183,15 +203,18 @@ def markdown(summary: dict, campaign: Campaign) -> str:
     ]
     for key, label in (
         ("full_minus_ideal", "full loop - ideal"),
-        ("full_minus_upwind", "full loop - upwind"),
+        ("full_minus_upwind", "full loop - upwind (ideal)"),
+        ("full_minus_upwind_sitl", "full loop - upwind (SITL)"),
     ):
+        if key not in summary:
+            continue
         lines.append(
             f"| {label} | " + " | ".join(_diff_cell(summary[key][success_key(r)]) for r in radii) + " |"
         )
     for key, groups in summary["by"].items():
         lines += ["", f"## By {key}", "", *_header(key, radii, ar)]
         for g in groups:
-            for k in KINDS:
+            for k in summary["kinds"]:
                 lines.append(_row(f"{g['value']} {_KIND_LABEL[k]}", g[k], radii, ar))
     fs = ", ".join(f"{k} x{v}" for k, v in sorted(summary["failsafes"].items())) or "none"
     sp = summary["setpoint_rate_hz"]
@@ -233,7 +256,10 @@ def outcome_map(png: Path, campaign: Campaign, records: list[dict]) -> None:
 
     from plume_pilot.report.plume_mean import backdrop
 
-    pts = {k: np.array([r[k]["end_plume_xy_m"] for r in records if k in r]).reshape(-1, 2) for k in KINDS}
+    pts = {
+        k: np.array([r[k]["end_plume_xy_m"] for r in records if k in r]).reshape(-1, 2)
+        for k in kinds(campaign)
+    }
     allxy = np.concatenate([p for p in pts.values() if len(p)] or [np.zeros((1, 2))])
     allxy = allxy[np.all(np.isfinite(allxy), axis=1)]
     if not len(allxy):
@@ -280,7 +306,8 @@ def error_histograms(png: Path, records: list[dict]) -> None:
         strict=True,
     ):
         series = {
-            _KIND_LABEL[k]: [r[k][key] for r in records if k in r and math.isfinite(r[k][key])] for k in KINDS
+            _KIND_LABEL[k]: [r[k][key] for r in records if k in r and math.isfinite(r[k][key])]
+            for k in _KIND_LABEL
         }
         vals = [v for s in series.values() for v in s]
         if not vals:

@@ -42,14 +42,19 @@ def flight_task(
     speed: float,
     arrival_radius_m: float,
     ideal: bool,
+    sitl_baseline: bool = False,
     on_progress: Any = None,
 ) -> dict:
-    """One flight's record: the full loop, then the ideal and baseline flights."""
+    """One flight's record: the full loop, then the ideal and baseline flights (and, with
+    ``sitl_baseline``, the straight-upwind baseline through the full loop, logs in
+    ``flight_dir/upwind``)."""
     if multiprocessing.parent_process() is not None:
         install_worker_handlers()
     d = Path(flight_dir)
     try:
         full = fly_full_loop(flight, d, sitl_mode, speed, arrival_radius_m)
+        if sitl_baseline:
+            upwind_sitl = fly_full_loop(flight, d / "upwind", sitl_mode, speed, arrival_radius_m, upwind=True)
     except OSError as e:
         # Its logs could not be written (disk full): not a flight to keep; the parent stops
         # the campaign, and --resume flies it again.
@@ -62,6 +67,8 @@ def flight_task(
         "sitl_mode": sitl_mode,
         "full": full,
     }
+    if sitl_baseline:
+        rec["upwind_sitl"] = upwind_sitl
     if ideal:
         rec["ideal"] = fly_ideal(flight, arrival_radius_m)
         rec["upwind"] = fly_ideal(flight, arrival_radius_m, upwind=True)
@@ -90,6 +97,8 @@ class FlightProgress:
         )
         if "ideal" in rec:
             line += f"; ideal {rec['ideal']['arrival']}, upwind {rec['upwind']['arrival']}"
+        if "upwind_sitl" in rec:
+            line += f"; upwind (SITL) {rec['upwind_sitl']['arrival']}"
         if f["failsafes"]:
             line += f"; failsafes {','.join(f['failsafes'])}"
         line += f"; {f['wall_s']:.0f} s wall"
@@ -168,6 +177,7 @@ def run_campaign(
                         speed,
                         campaign.spec.arrival_radius_m,
                         campaign.spec.ideal,
+                        campaign.spec.sitl_baseline,
                     )
                 )
             if tasks and backend is not None:

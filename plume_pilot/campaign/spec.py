@@ -63,6 +63,10 @@ class CampaignSpec:
     sitl: SitlOptions = field(default_factory=SitlOptions)
     # Also fly each world with the ideal vehicle and the straight-upwind baseline.
     ideal: bool = True
+    # Also fly the straight-upwind baseline through the full loop (the SITL's vehicle, wind
+    # estimate and sensor, the mission's sweep and rules): the baseline that differs from the
+    # full loop in the strategy alone.
+    sitl_baseline: bool = False
     # The mission is told the odour sensor's dynamics, so the detector compensates them, as
     # a user who knows their sensor configures it: its sensor.lag_s is the scenario's
     # sensors.odour_lag_s (a symmetric sensor), or its sensor.rise_s/decay_s the scenario's

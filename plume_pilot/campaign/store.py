@@ -47,7 +47,14 @@ _FULL_EXTRA = (
     "sim_s",
     "error",
 )
-KINDS = ("full", "ideal", "upwind")
+# "upwind_sitl": the straight-upwind baseline through the full loop (``sitl_baseline``).
+KINDS = ("full", "ideal", "upwind", "upwind_sitl")
+
+
+def kinds(campaign: Campaign) -> tuple[str, ...]:
+    """The flights each world of ``campaign`` is flown by."""
+    return KINDS if campaign.spec.sitl_baseline else KINDS[:3]
+
 
 # What a campaign writes in its directory (the store's files, then the report's).
 RUN_FILES = RunFiles(
@@ -92,7 +99,7 @@ def columns(campaign: Campaign) -> list[str]:
         cols.append("autopilot")
     cols.append("sitl_mode")
     radii = [success_key(r) for r in campaign.scenario.radii_m]
-    for kind in KINDS:
+    for kind in kinds(campaign):
         pre = "" if kind == "full" else f"{kind}_"
         cols += [pre + m for m in _MEASURES]
         cols += [f"{pre}success_{r}" for r in radii]
@@ -110,7 +117,7 @@ def flat_row(record: dict, campaign: Campaign) -> dict:
     }
     row.update(record["cell"])
     row.setdefault("autopilot", record["autopilot"])
-    for kind in KINDS:
+    for kind in kinds(campaign):
         rec = record.get(kind)
         pre = "" if kind == "full" else f"{kind}_"
         for r in campaign.scenario.radii_m:

@@ -171,16 +171,19 @@ def headline(out: Path) -> list[str]:
             f"arrival (the pilot's claim, judged by the truth): {a['correct']} correct, {a['false']} false, "
             f"{a['missed']} missed, {a['none']} none, of {s['flights']} flights"
         )
-        upwind = s["kinds"]["upwind"]
+        # The baseline flown through the full loop where there is one (only the strategy differs).
+        base = "upwind_sitl" if "upwind_sitl" in s["kinds"] else "upwind"
+        which = "straight upwind (SITL)" if base == "upwind_sitl" else "straight upwind"
+        upwind = s["kinds"][base]
         for key, rate in s["success"].items():
-            d = s["full_minus_upwind"][key]
+            d = s[f"full_minus_{base}"][key]
             diff = (
                 "-"
                 if d["difference"] is None
                 else f"{d['difference']:+.2f} [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}]"
             )
             lines.append(
-                f"success r={key} m: full loop {_rate(rate, s['success_ci95'][key])}, straight upwind "
+                f"success r={key} m: full loop {_rate(rate, s['success_ci95'][key])}, {which} "
                 f"{_rate(upwind['success'].get(key), upwind['success_ci95'].get(key))} (Wilson 95 %); "
                 f"full loop - upwind {diff} (paired bootstrap 95 %)"
             )

@@ -226,14 +226,24 @@ class SearchConfig:
 @dataclass(frozen=True)
 class PlumeLost:
     """No detection for ``after_s`` (after the first one) -> ``action`` (``sweep``: the
-    mission's ``search.sweep`` again from the newest detection, until a detection)."""
+    mission's ``search.sweep`` again from the newest detection, until a detection).
+
+    The sweep's bounds: it turns back downwind once ``sweep_upwind_limit_m`` upwind of the
+    most upwind detection (a point source has no odour upwind of itself, and a detection
+    that far from the source was never seen), and back upwind once
+    ``sweep_downwind_limit_m`` downwind of the newest detection. None: no bound."""
 
     after_s: float = 30.0
     action: LostAction = LostAction.WIDE_CAST
     wide_cast: WideCastConfig = field(default_factory=WideCastConfig)
+    sweep_upwind_limit_m: float | None = None
+    sweep_downwind_limit_m: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("after_s", self.after_s)
+        for key in ("sweep_upwind_limit_m", "sweep_downwind_limit_m"):
+            if getattr(self, key) is not None:
+                check_positive(key, getattr(self, key), allow_zero=True)
 
 
 @dataclass(frozen=True)

@@ -168,7 +168,9 @@ class PlumeSearch:
                 # not necessarily of a vehicle that has flown on upwind without odour.
                 origin = self._line_anchor or pos_ne_m
                 near = self.mission.arrival.near_level is not None and self.arrival.engaged(t_s)
-                self.sweep = CrosswindSweep(self.mission.search.sweep, origin, t_s, upwind=not near)
+                self.sweep = CrosswindSweep(
+                    self.mission.search.sweep, origin, t_s, upwind=not near, **self._sweep_bounds(origin)
+                )
                 how = "downwind (near the source)" if near else "upwind"
                 self.event(f"plume lost for {lost_for:.0f}s: sweeping crosswind again, advancing {how}")
             else:
@@ -179,6 +181,18 @@ class PlumeSearch:
             f"no detection for {lost_for:.0f}s",
             Action(self.mission.plume_lost.action.value),
         )
+
+    def _sweep_bounds(self, origin_ne_m: tuple[float, float]) -> dict:
+        """The plume-lost sweep's turning points as advances from ``origin_ne_m`` (upwind +):
+        ``sweep_upwind_limit_m`` beyond the most upwind detection, ``sweep_downwind_limit_m``
+        downwind of the origin (the newest detection)."""
+        pl = self.mission.plume_lost
+        up = pl.sweep_upwind_limit_m
+        edge = self.arrival.edge.edge()
+        if up is not None and edge is not None:
+            frame = self.arrival.frame
+            up += frame.along_m(origin_ne_m) - frame.along_m((edge[0], edge[1]))
+        return {"upwind_max_m": up, "downwind_max_m": pl.sweep_downwind_limit_m}
 
     def _wide_cast(self, t_s: float, wind: tuple[float, float]) -> tuple[float, float]:
         wide, cfg = self.plume_lost.wide, self.mission.plume_lost.wide_cast

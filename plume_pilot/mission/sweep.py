@@ -14,7 +14,11 @@ navigator, or the straight-upwind baseline, takes over from there.
 The plume-lost rule's sweep (``plume_lost.action: sweep``) starts at the newest detection;
 once the near-source rules are engaged (a strong reading said the source is near, and it
 lies upwind of every detection) it advances downwind, where the plume is, not upwind of a
-source the vehicle may already have passed.
+source the vehicle may already have passed. With bounds (``plume_lost.sweep_upwind_limit_m``
+/ ``sweep_downwind_limit_m``) the advance turns round at them, so the sweep stays over the
+stretch of the plume its detections came from: a vehicle that lost the plume at the source
+(with no reading strong enough to say so) sweeps back over it instead of flying on upwind
+into air that never holds odour.
 """
 
 from __future__ import annotations
@@ -43,18 +47,59 @@ def leg_length_m(cfg: SweepConfig, k: int) -> float:
     return math.hypot(across, cfg.leg_upwind_m)
 
 
-class CrosswindSweep:
-    """The sweep's state: its origin, the leg flown and when it began (vehicle time)."""
+def bounded_advance_m(
+    step_m: float, k: int, upwind: bool, upwind_max_m: float, downwind_max_m: float
+) -> float:
+    """Leg ``k``'s advance (upwind +, m) when it turns round at ``upwind_max_m`` upwind and
+    ``downwind_max_m`` downwind of the origin: it starts as :func:`sweep_waypoint`'s, moves
+    ``step_m`` per leg, stops at a bound for one leg and turns back."""
+    lo, hi = -downwind_max_m, upwind_max_m
+    d = 1.0 if upwind else -1.0
+    u = min(max(d * step_m, lo), hi)
+    for _ in range(k):
+        if (d > 0 and u >= hi) or (d < 0 and u <= lo):
+            d = -d
+        u = min(max(u + d * step_m, lo), hi)
+    return float(u)
 
-    def __init__(self, cfg: SweepConfig, origin_ne_m: Vec2, t0_s: float, *, upwind: bool = True) -> None:
+
+class CrosswindSweep:
+    """The sweep's state: its origin, the leg flown and when it began (vehicle time).
+    ``upwind_max_m`` / ``downwind_max_m``: bounds on the advance from the origin (m), where
+    it turns round; None: it advances for good."""
+
+    def __init__(
+        self,
+        cfg: SweepConfig,
+        origin_ne_m: Vec2,
+        t0_s: float,
+        *,
+        upwind: bool = True,
+        upwind_max_m: float | None = None,
+        downwind_max_m: float | None = None,
+    ) -> None:
         self.cfg, self.upwind = cfg, upwind
         self.origin_ne_m = (float(origin_ne_m[0]), float(origin_ne_m[1]))
+        self.bounds_m: tuple[float, float] | None = None
+        if upwind_max_m is not None or downwind_max_m is not None:
+            inf = math.inf
+            self.bounds_m = (
+                inf if upwind_max_m is None else upwind_max_m,
+                inf if downwind_max_m is None else downwind_max_m,
+            )
         self.leg = 0
         self._t_leg_s = t0_s
 
+    def advance_m(self) -> float:
+        """The current leg's advance from the origin, upwind positive, m."""
+        if self.bounds_m is None:
+            return sweep_waypoint(self.cfg, self.leg, self.upwind)[1]
+        return bounded_advance_m(self.cfg.leg_upwind_m, self.leg, self.upwind, *self.bounds_m)
+
     def target_ne_m(self, downwind: Vec2) -> Vec2:
         """The current leg's waypoint in local NED (north, east) for the mean wind ``downwind``."""
-        c, up = sweep_waypoint(self.cfg, self.leg, self.upwind)
+        c = sweep_waypoint(self.cfg, self.leg, self.upwind)[0]
+        up = self.advance_m()
         # Left of downwind: the downwind unit vector turned -90 deg (as the plume frame's y).
         left = (downwind[1], -downwind[0])
         o = self.origin_ne_m
