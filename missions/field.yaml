@@ -5,7 +5,8 @@
 # - search.sweep: before the first detection, zigzag 30 m across the wind at 1 m/s, each
 #   leg 2 m further upwind, instead of hovering until odour drifts by;
 # - plume_lost: no detection for 30 s -> the same sweep again from the newest detection,
-#   advancing upwind, or downwind once a reading >= near_level was seen (a meandering
+#   advancing upwind (turning back 4 m past the most upwind detection), or downwind once a
+#   reading >= near_level was seen (a meandering
 #   plume far downwind swings metres away; a 60 s wide cast then RTL gave up on it; a
 #   sweep upwind from where the vehicle was had flown on past the source);
 # - arrival.near_level: the leash, the upwind exit and "no odour for lost_s" are in force
@@ -47,7 +48,12 @@ arrival:
   goto_tolerance_m: 0.2
 search:
   sweep: {width_m: 30.0, leg_upwind_m: 2.0, speed_m_s: 1.0}
-plume_lost: {after_s: 30.0, action: sweep}
+# The plume-lost sweep turns back downwind 4 m upwind of the most upwind detection, and back
+# upwind 10 m downwind of the newest (training seeds 5200-5223, expanding cast: unbounded
+# 20/0/3/1 correct/false/missed/none, final distance p90 12.1 m; bound 4 m 21/0/2/1, 2.4 m;
+# bound 8 m 20/0/3/1, 2.5 m). Unbounded it flew on upwind past a source it had reached
+# without a reading >= near_level (held-out seeds 9300-9371: 24 missed arrivals, final 17-29 m).
+plume_lost: {after_s: 30.0, action: sweep, sweep_upwind_limit_m: 4.0, sweep_downwind_limit_m: 10.0}
 # Starts up to 40 m downwind and 10 m off the plume; the sweep reaches 15 m either side.
 max_mission_time_s: 600.0
 geofence: {radius_m: 70.0, max_altitude_m: 10.0, action: rtl}

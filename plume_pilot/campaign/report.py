@@ -134,6 +134,44 @@ def summarise(campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: f
     return out
 
 
+def _cell_table(records: list[dict], campaign: Campaign, radius_m: float, base: str) -> list[str]:
+    """summary.md's per-cell table at ``radius_m``: the full loop's and the baseline's
+    successes (k/n, the full loop's with its Wilson 95 % interval), their mean paired
+    difference, the full loop's arrivals and median final distance."""
+    key = success_key(radius_m)
+    # The factors that vary (a single-valued one only widens the table).
+    grid = [g for g in campaign.grid_keys if len({str(r["cell"][g]) for r in records}) > 1]
+    cells: dict[tuple, list[dict]] = {}
+    for r in records:
+        cells.setdefault(tuple(r["cell"][k] for k in grid), []).append(r)
+    head = [*grid, "flights", f"full loop r={radius_m:g} m [95 %]", _KIND_LABEL[base], "full - baseline"]
+    lines = [
+        "| " + " | ".join(head + ["arrival c/f/m/n", "final median (m)"]) + " |",
+        "|" + "---|" * (len(head) + 2),
+    ]
+    for values, rs in cells.items():
+        both = [r for r in rs if base in r]
+        k = sum(bool(r["full"]["success"].get(key)) for r in rs)
+        kb = sum(bool(r[base]["success"].get(key)) for r in both)
+        lo, hi = wilson_interval(k, len(rs))
+        diff = (
+            "-"
+            if not both
+            else f"{(sum(bool(r['full']['success'].get(key)) for r in both) - kb) / len(both):+.2f}"
+        )
+        a = Counter(r["full"]["arrival"] for r in rs)
+        fd = _stats([r["full"]["final_distance_m"] for r in rs])["median"]
+        row = [*(str(v) for v in values), str(len(rs)), f"{k}/{len(rs)} [{lo:.2f}, {hi:.2f}]"]
+        row += [
+            f"{kb}/{len(both)}" if both else "-",
+            diff,
+            "/".join(str(a.get(x, 0)) for x in ARRIVALS),
+            _f(fd, ".1f"),
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def _f(x: float | None, fmt: str = ".2f") -> str:
     return "-" if x is None else format(x, fmt)
 
@@ -168,7 +206,7 @@ def _header(first: str, radii: list[float], ar: float) -> list[str]:
     return ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
 
 
-def markdown(summary: dict, campaign: Campaign) -> str:
+def markdown(summary: dict, campaign: Campaign, records: list[dict] | None = None) -> str:
     radii = [float(r) for r in campaign.scenario.radii_m]
     ar = summary["arrival_radius_m"]
     mode = summary["sitl_mode"] + (f" x{summary['speed']:g}" if summary["speed"] else "")
@@ -216,6 +254,15 @@ def markdown(summary: dict, campaign: Campaign) -> str:
         for g in groups:
             for k in summary["kinds"]:
                 lines.append(_row(f"{g['value']} {_KIND_LABEL[k]}", g[k], radii, ar))
+    if records and len(campaign.cells) > 1:
+        base = "upwind_sitl" if "upwind_sitl" in summary["kinds"] else "upwind"
+        r_max = max(float(r) for r in campaign.scenario.radii_m)
+        lines += [
+            "",
+            f"## By cell (success at r = {r_max:g} m)",
+            "",
+            *_cell_table(records, campaign, r_max, base),
+        ]
     fs = ", ".join(f"{k} x{v}" for k, v in sorted(summary["failsafes"].items())) or "none"
     sp = summary["setpoint_rate_hz"]
     lines += [
@@ -243,7 +290,7 @@ def _nan_to_none(o: object) -> object:
 def write_report(out: Path, campaign: Campaign, records: list[dict], sitl_mode: str, wall_s: float) -> dict:
     s = summarise(campaign, records, sitl_mode, wall_s)
     (out / "summary.json").write_text(json.dumps(_nan_to_none(s), indent=2, default=str))
-    (out / "summary.md").write_text(markdown(s, campaign))
+    (out / "summary.md").write_text(markdown(s, campaign, records))
     outcome_map(out / "outcome_map.png", campaign, records)
     error_histograms(out / "errors.png", records)
     return s
