@@ -202,8 +202,9 @@ def test_position_target_reached_and_yaw_target_followed():
     h.start_offboard()
     mask = 0b100111111000  # use position and yaw
     h.stream = None
+    # Local NED has its origin at the start (0, 20, 0): local (3, -2) is scenario (3, 18).
     for _ in range(200):  # 10 s at 20 Hz
-        h.send(h.setpoint_msg(0, 0, 0, mask=mask, pos=(3.0, 18.0, -4.0), yaw=math.radians(45)))
+        h.send(h.setpoint_msg(0, 0, 0, mask=mask, pos=(3.0, -2.0, -4.0), yaw=math.radians(45)))
         h.run(0.05)
     assert h.ap.pos == pytest.approx([3.0, 18.0, -4.0], abs=0.05)
     assert math.degrees(h.ap.yaw_rad) == pytest.approx(45.0, abs=0.5)
@@ -334,7 +335,7 @@ def test_rtl_returns_home_and_lands():
         h = Harness(flavour=flavour)
         start = h.ap.scenario.vehicle_start_ned_m
         h.arm_and_takeoff()
-        # Home is the arming position (not the local origin, which is where the source is).
+        # Home is the arming position, the start (in the scenario's NED: the source is away).
         assert h.ap.home_ned[:2] == (start[0], start[1])
         home = h.messages("HOME_POSITION")[-1][1]
         lat, lon = h.ap.latlon(start[0], start[1])
@@ -349,16 +350,18 @@ def test_rtl_returns_home_and_lands():
 
 
 def test_home_before_arming_is_where_the_vehicle_stands_not_the_source():
-    # The local origin is the odour source; a client that reads HOME_POSITION before arming
-    # (QGC's map, MAVSDK telemetry.home) must see the vehicle's own position.
-    for flavour in ("px4", "ardupilot"):
-        h = Harness(flavour=flavour)
+    # A client that reads HOME_POSITION before arming (QGC's map, MAVSDK telemetry.home) must
+    # see the vehicle's own position: local (0, 0, 0), the estimator's origin where it stands
+    # (local_origin home), or the start relative to the source (local_origin source).
+    for flavour, origin in [(f, o) for f in ("px4", "ardupilot") for o in ("home", "source")]:
+        h = Harness(scenario(local_origin=origin), flavour=flavour)
         start = h.ap.scenario.vehicle_start_ned_m
         assert math.hypot(start[0], start[1]) > 10.0  # start is away from the source
         h.run(2.5)
         assert not h.ap.armed
         home = h.messages("HOME_POSITION")[-1][1]
-        assert (home.x, home.y, home.z) == pytest.approx((start[0], start[1], 0.0))
+        local = (0.0, 0.0, 0.0) if origin == "home" else (start[0], start[1], 0.0)
+        assert (home.x, home.y, home.z) == pytest.approx(local), (flavour, origin)
         lat, lon = h.ap.latlon(start[0], start[1])
         assert (home.latitude, home.longitude) == (round(lat * 1e7), round(lon * 1e7)), flavour
         assert home.altitude == round(h.ap.scenario.home.alt_m * 1000)
@@ -379,7 +382,8 @@ def test_home_moves_to_where_the_vehicle_arms_again():
     k = len(h.rx)
     assert h.command(ARM, 1) == ACC
     (home,) = [m for _, m in h.rx[k:] if m.get_type() == "HOME_POSITION"]
-    assert (home.x, home.y) == pytest.approx((n, e))
+    # HOME_POSITION x/y are local (origin at the start); home_ned is the scenario's NED.
+    assert (home.x, home.y) == pytest.approx((n - start[0], e - start[1]))
     assert h.ap.home_ned[:2] == (n, e)
 
 
@@ -518,7 +522,10 @@ def test_global_position_follows_local_from_home():
     home = h.ap.scenario.home
     dn = math.radians(g.lat / 1e7 - home.lat_deg) * 6378137.0
     de = math.radians(g.lon / 1e7 - home.lon_deg) * 6378137.0 * math.cos(math.radians(home.lat_deg))
-    assert dn == pytest.approx(loc.x, abs=0.05) and de == pytest.approx(loc.y, abs=0.05)
+    # ``home`` names the scenario's NED origin; the local origin is the start, (0, 20) in it.
+    on, oe, _ = h.ap.scenario.local_origin_ned_m
+    assert (on, oe) == (0.0, 20.0)
+    assert dn == pytest.approx(loc.x + on, abs=0.05) and de == pytest.approx(loc.y + oe, abs=0.05)
     assert g.relative_alt == pytest.approx(-loc.z * 1000, abs=20)
     assert g.alt == pytest.approx((home.alt_m - loc.z) * 1000, abs=20)
 

@@ -38,8 +38,10 @@ def test_body_ned_position_is_an_offset_on_ardupilot_and_local_on_px4(flavour):
         assert sp == pytest.approx((n0, e0 + 5.0, d0 - 1.0), abs=1e-4)
         h.run(15.0)
         assert h.ap.pos == pytest.approx((n0, e0 + 5.0, d0 - 1.0), abs=0.05)
-    else:
-        assert sp == pytest.approx((5.0, 0.0, -1.0), abs=1e-6)
+    else:  # local NED as given: relative to the local origin, the start (0, 20, 0)
+        o = h.ap.scenario.local_origin_ned_m
+        assert sp == pytest.approx((5.0 + o[0], 0.0 + o[1], -1.0), abs=1e-6)
+        assert o == (0.0, 20.0, 0.0)
 
 
 @pytest.mark.parametrize("amsl_m", [5.0, -1000.0])

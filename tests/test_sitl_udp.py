@@ -274,6 +274,7 @@ def test_duration_exits_zero_with_final_record(tmp_path):
         ("vehicle:\n  max_sped_m_s: 3\n", "vehicle.max_sped_m_s"),
         ("faults:\n  link_drop: {start_s: 1}\n", "faults.link_drop"),
         ("source_ned_m: [0, 0, -5]\n", "source_ned_m"),
+        ("local_origin: gps\n", "local_origin"),
         ("- just\n- a list\n", "mapping"),
     ],
 )

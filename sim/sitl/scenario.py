@@ -30,7 +30,10 @@ def _finite(
 
 @dataclass(frozen=True)
 class HomeParams:
-    """Geodetic origin of local NED (the take-off point on the ground)."""
+    """Geodetic position of the scenario's NED origin, the point ``source_ned_m`` and
+    ``vehicle_start_ned_m`` are measured from (not the vehicle's take-off point unless the
+    start is [0, 0, 0]): every latitude/longitude the SITL sends or reads is converted
+    through it, flat earth."""
 
     lat_deg: float = 47.397742
     lon_deg: float = 8.545594
@@ -43,6 +46,10 @@ class HomeParams:
 
 
 VEHICLE_MODELS = ("multicopter", "ideal_lag")
+# Where the autopilot's local NED (LOCAL_POSITION_NED, HOME_POSITION x/y/z, local position
+# targets) has its origin: ``home`` = the vehicle's start, where PX4's and ArduPilot's
+# estimators set theirs; ``source`` = on the ground below the source (the SITL's old frame).
+LOCAL_ORIGINS = ("home", "source")
 VEHICLE_TURBULENCE = ("dryden", "white")
 
 
@@ -337,8 +344,11 @@ class FaultParams:
 @dataclass(frozen=True)
 class Scenario:
     """One SITL world. ``wind_from_deg``: compass direction the mean wind comes FROM.
-    ``source_ned_m``: source in local NED, [north, east] or [north, east, down]; its height is
-    ``world.plume.source_height_m`` (>= 0), and a down given must be -source_height_m."""
+    ``source_ned_m``: source in the scenario's NED (origin at ``home``'s latitude/longitude),
+    [north, east] or [north, east, down]; its height is ``world.plume.source_height_m``
+    (>= 0), and a down given must be -source_height_m. ``vehicle_start_ned_m`` is in the same
+    frame, as are the truth file's ``ned_m``. ``local_origin`` (``LOCAL_ORIGINS``) places the
+    autopilot's own local NED, what MAVLink carries: see ``local_origin_ned_m``."""
 
     world: WorldConfig = field(default_factory=WorldConfig)
     wind_from_deg: float = 270.0
@@ -346,6 +356,7 @@ class Scenario:
     home: HomeParams = field(default_factory=HomeParams)
     vehicle_start_ned_m: list[float] = field(default_factory=lambda: [20.0, 0.0, 0.0])
     vehicle_start_yaw_deg: float = 0.0
+    local_origin: str = "home"
     radii_m: list[float] = field(default_factory=lambda: [0.5, 1.0])
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     sensors: SensorParams = field(default_factory=SensorParams)
@@ -381,6 +392,10 @@ class Scenario:
         if self.vehicle_start_ned_m[2] != 0:
             raise ParameterError("vehicle_start_ned_m", "down must be 0: the vehicle starts on the ground")
         _finite("vehicle_start_yaw_deg", self.vehicle_start_yaw_deg, -360.0, 360.0)
+        if self.local_origin not in LOCAL_ORIGINS:
+            raise ParameterError(
+                "local_origin", f"must be one of {', '.join(LOCAL_ORIGINS)}, got {self.local_origin!r}"
+            )
         if not self.radii_m:
             raise ParameterError("radii_m", "need at least one radius")
         for i, r in enumerate(self.radii_m):
@@ -390,3 +405,13 @@ class Scenario:
             raise ParameterError("step_s", f"must not exceed world.dt_s ({self.world.dt_s})")
         _finite("truth_rate_hz", self.truth_rate_hz, 0.0, 100.0, lo_open=True)
         _finite("duration_hint_s", self.duration_hint_s, 0.0, lo_open=True)
+
+    @property
+    def local_origin_ned_m(self) -> tuple[float, float, float]:
+        """The autopilot's local NED origin in the scenario's NED: a local position is the
+        scenario position minus this. ``home``: the vehicle's start on the ground (PX4 EKF2
+        and ArduPilot EKF3 set their origin at the first good GPS fix, where the vehicle
+        stands; sim/sitl/CONTRACT.md, "Local frame"); ``source``: the ground below the
+        source."""
+        ne = self.vehicle_start_ned_m if self.local_origin == "home" else self.source_ned_m
+        return (float(ne[0]), float(ne[1]), 0.0)

@@ -109,6 +109,7 @@ class Telemetry:
         self.flavour = flavour
         self.px4 = flavour == M.PX4
         self.scenario = scenario
+        self.local_origin = scenario.local_origin_ned_m
         self.seed = seed
         self.s = state
         self.machine = machine
@@ -306,8 +307,13 @@ class Telemetry:
             self.clock.time_boot_ms, roll, pitch, st.yaw_rad, 0.0, 0.0, st.yaw_rate_rad_s
         )
 
+    def to_local(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
+        """A scenario-NED point in the autopilot's local NED (``Scenario.local_origin_ned_m``)."""
+        o = self.local_origin
+        return north_m - o[0], east_m - o[1], down_m - o[2]
+
     def local_position(self):
-        p, v = self.s.pos, self.s.vel
+        p, v = self.to_local(*self.s.pos), self.s.vel
         return self.mav.local_position_ned_encode(self.clock.time_boot_ms, p[0], p[1], p[2], v[0], v[1], v[2])
 
     def global_position(self):
@@ -350,13 +356,14 @@ class Telemetry:
         h = self.scenario.home
         hn, he, hd = self.s.home_ned
         lat, lon = self.latlon(hn, he)
+        x, y, z = self.to_local(hn, he, hd)  # PX4 fillLocalHomePos: the local position at home
         return self.mav.home_position_encode(
             int(round(lat * 1e7)),
             int(round(lon * 1e7)),
             int(round((h.alt_m - hd) * 1000)),
-            hn,
-            he,
-            hd,
+            x,
+            y,
+            z,
             [1.0, 0.0, 0.0, 0.0],
             0.0,
             0.0,
