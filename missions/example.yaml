@@ -3,7 +3,9 @@
 name: example
 takeoff_altitude_m: 2.0          # climb here after arming (AUTO.TAKEOFF / GUIDED takeoff)
 search_altitude_m: 2.0           # the navigator flies here (odour sensor at source height)
-# Optional waypoint (local NED of the autopilot) flown to before searching, e.g.
+# Optional waypoint (local NED of the autopilot: origin where its estimator came up, at the
+# take-off point on PX4, ArduPilot and the bundled SITL) flown to before searching, e.g.
+# 10 m north and 5 m west of the take-off point:
 # transit: {north_m: 10.0, east_m: -5.0, speed_m_s: 1.0, tolerance_m: 0.5}
 transit: null
 sensor:                          # the odour sensor's decision: reading -> detection

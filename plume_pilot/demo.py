@@ -167,8 +167,8 @@ def run_demo(
     verdict = judge(res.summary, states, final)
     est = res.summary["source_estimate"]["ned_m"]
     if est is not None:
-        src = dataconf.load(Scenario, scenario_path).source_ned_m
-        verdict["source_estimate_error_m"] = math.hypot(est[0] - src[0], est[1] - src[1])
+        scen = dataconf.load(Scenario, scenario_path)
+        verdict["source_estimate_error_m"] = source_estimate_error_m((est[0], est[1]), scen)
     (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
     return {
         "pilot": res.summary,
@@ -180,6 +180,18 @@ def run_demo(
         "verdict": verdict,
         "sitl_returncode": sitl.returncode,
     }
+
+
+def source_estimate_error_m(estimate_ne_m: tuple[float, float], scenario: Scenario) -> float:
+    """Horizontal distance from the pilot's source estimate to the true source, m.
+
+    The pilot's estimate is in the autopilot's local NED (LOCAL_POSITION_NED's frame), whose
+    origin is the scenario's ``local_origin_ned_m`` (the vehicle's start for the default
+    ``local_origin: home``); ``source_ned_m`` is in the scenario's NED. The known offset,
+    the local origin's position in the scenario's NED, carries the estimate over."""
+    on, oe, _ = scenario.local_origin_ned_m
+    src = scenario.source_ned_m
+    return math.hypot(estimate_ne_m[0] + on - src[0], estimate_ne_m[1] + oe - src[1])
 
 
 def judge(summary: dict, states: list[dict], final: dict | None) -> dict:

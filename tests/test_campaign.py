@@ -5,6 +5,7 @@ subprocesses over loopback UDP, both flavours)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -188,12 +189,30 @@ def test_source_estimate_in_any_form_or_absent():
     assert source_estimate_ne({"source_estimate": {"ned_m": None}}) is None
     assert source_estimate_ne({}) is None
     sc = load_scenario(SCENARIO)
-    v = verdict(
-        _summary("max_time", estimate={"north_m": 3.0, "east_m": 4.0}), _states([(1, 0)]), None, sc, 2.0
-    )
-    assert v["estimate_error_m"] == pytest.approx(5.0)  # the source is at N 0, E 0
     v = verdict(_summary("max_time"), _states([(1, 0)]), None, sc, 2.0)
     assert math.isnan(v["estimate_error_m"])
+
+
+def test_the_estimate_error_carries_the_local_estimate_into_the_scenario_s_frame():
+    # The pilot's estimate is in the autopilot's local NED, origin at the start (0.3, 15)
+    # of the scenario's NED, where the source is at N 0, E 0: local (-0.3, -15) is the source.
+    sc = load_scenario(SCENARIO)
+    assert sc.local_origin == "home" and sc.vehicle_start_ned_m[:2] == [0.3, 15.0]
+    for est, err in (((-0.3, -15.0), 0.0), ((2.7, -11.0), 5.0), ((3.0, 4.0), math.hypot(3.3, 19.0))):
+        v = verdict(
+            _summary("max_time", estimate={"north_m": est[0], "east_m": est[1]}),
+            _states([(1, 0)]),
+            None,
+            sc,
+            2.0,
+        )
+        assert v["estimate_error_m"] == pytest.approx(err, abs=1e-9), est
+    # With the old frame (local_origin source) the local estimate is the scenario's already.
+    old = dataclasses.replace(sc, local_origin="source")
+    v = verdict(
+        _summary("max_time", estimate={"north_m": 3.0, "east_m": 4.0}), _states([(1, 0)]), None, old, 2.0
+    )
+    assert v["estimate_error_m"] == pytest.approx(5.0)
 
 
 # ------------------------------------------------------------------ the ideal vehicle
@@ -207,6 +226,20 @@ def test_the_ideal_vehicle_flies_in_the_sitl_s_world():
     assert ideal.t_s == pytest.approx(20.0)
     assert ap.world.plume.t_s == pytest.approx(ideal.world.plume.t_s)
     assert np.array_equal(ap.world.plume.xy, ideal.world.plume.xy)  # the same puffs, exactly
+
+
+def test_the_ideal_vehicle_reports_positions_in_the_sitl_s_local_frame():
+    # As LOCAL_POSITION_NED: origin at the start; its truth stays in the scenario's NED.
+    sc = load_scenario(SCENARIO)
+    ideal = IdealVehicle(sc, seed=9)
+    ideal.wait_until(1.0, timeout_s=1.0)
+    assert ideal.telemetry().position_ned_m == pytest.approx((0.0, 0.0, 0.0))
+    assert ideal.states[-1]["ned_m"] == pytest.approx(sc.vehicle_start_ned_m)
+    x, y = ideal.world.frame.to_plume(*sc.vehicle_start_ned_m[:2])
+    assert ideal.states[-1]["plume_xy_m"] == pytest.approx([x, y])
+    old = IdealVehicle(dataclasses.replace(sc, local_origin="source"), seed=9)
+    old.wait_until(1.0, timeout_s=1.0)
+    assert old.telemetry().position_ned_m == pytest.approx(tuple(sc.vehicle_start_ned_m))
 
 
 def test_the_upwind_baseline_flies_straight_upwind_after_the_first_detection():

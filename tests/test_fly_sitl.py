@@ -127,13 +127,16 @@ def test_reaches_source(sitl_factory, tmp_path, autopilot):
     assert not final["failsafes"]
     assert final["landed"]
     # Arrival by the upwind edge: re-entries confirmed it, the estimate is near the source
-    # (the SITL's is the local origin) and the vehicle landed at the estimate, not upwind
-    # of the source.
+    # and the vehicle landed at the estimate, not upwind of the source. The estimate is in
+    # the autopilot's local NED (origin at the start); the source and the truth's final
+    # position are in the scenario's NED (the source at its origin).
     est = s["source_estimate"]
     assert est["n_reentries"] >= MISSION["arrival"]["min_reentries"] and est["uncertainty_m"] > 0
-    assert math.hypot(est["north_m"], est["east_m"]) <= 2.0, est
+    start = SCENARIO["vehicle_start_ned_m"]
+    en, ee = est["north_m"] + start[0], est["east_m"] + start[1]
+    assert math.hypot(en, ee) <= 2.0, est
     fn, fe = final["final_ned_m"][:2]
-    assert math.hypot(fn - est["north_m"], fe - est["east_m"]) <= 1.0
+    assert math.hypot(fn - en, fe - ee) <= 1.0
     assert s["setpoint_stream"]["min_rate_1s_hz"] >= 10
     # The autopilot's side: it received what was sent, >= 10 per second of vehicle time.
     sent, span = s["setpoint_stream"]["setpoints_sent"], s["setpoint_stream"]["stream_vehicle_s"]
@@ -268,7 +271,10 @@ def test_geofence_breach(sitl_factory, tmp_path):
     # the vehicle: the navigator's first upwind surge (or any cast) flies into it. Setpoints
     # are clamped at the fence, but with no margin and an abrupt clamp the vehicle's inertia
     # carries it out: a breach -> land. (A transit beyond the fence is refused before take-off.)
-    centre = (SCENARIO["vehicle_start_ned_m"][0], SCENARIO["vehicle_start_ned_m"][1] + 2.5)
+    # The mission's centre is local NED (origin at the start); the truth's is the scenario's.
+    start = SCENARIO["vehicle_start_ned_m"]
+    centre = (0.0, 2.5)
+    centre_truth = (start[0] + centre[0], start[1] + centre[1])
     res, states, events, final = fly(
         sitl_factory,
         tmp_path,
@@ -294,7 +300,7 @@ def test_geofence_breach(sitl_factory, tmp_path):
     assert max(est) > 3.0
     t_end = s["times_s"]["end"]
     r = [
-        math.hypot(st["ned_m"][0] - centre[0], st["ned_m"][1] - centre[1])
+        math.hypot(st["ned_m"][0] - centre_truth[0], st["ned_m"][1] - centre_truth[1])
         for st in states
         if st["t_s"] <= t_end
     ]

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from plume_pilot.campaign.spec import Flight, scenario_yaml
-from plume_pilot.demo import judge
+from plume_pilot.demo import judge, source_estimate_error_m
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import Mission, MissionRunner
 from plume_pilot.navigation import Navigator, NavOutput, Phase, Strategy
@@ -96,8 +96,7 @@ def verdict(
     reached = bool(v["closest_approach_m"] <= arrival_radius_m)
     declared = v["arrival_declared"]
     arrival = ("correct" if reached else "false") if declared else ("missed" if reached else "none")
-    est = source_estimate_ne(summary)
-    src = scenario.source_ned_m
+    est = source_estimate_ne(summary)  # local NED: converted by source_estimate_error_m
     return {
         "outcome": summary["outcome"],
         "reason": summary["reason"],
@@ -111,7 +110,7 @@ def verdict(
         "arrival": arrival,
         "end_plume_xy_m": [float(end_xy[0]), float(end_xy[1])],
         "final_distance_m": float(math.hypot(end_xy[0], end_xy[1])),
-        "estimate_error_m": math.nan if est is None else math.hypot(est[0] - src[0], est[1] - src[1]),
+        "estimate_error_m": math.nan if est is None else source_estimate_error_m(est, scenario),
         "search_end_s": t_end,
         "failsafes": sorted(set(summary.get("failsafes", [])) | set(v["autopilot_failsafes"])),
     }
@@ -242,19 +241,23 @@ def _no_flight_summary(reason: str, autopilot: str) -> dict:
 class IdealVehicle(FakeVehicle):
     """The in-process vehicle in the SITL's world model: velocity follows the command at once
     (within the scenario's speed limit), the wind it reports is the true wind at it, the
-    odour reading the concentration at it. Keeps the ground truth as the SITL does."""
+    odour reading the concentration at it. Keeps the ground truth as the SITL does. Its
+    positions are in the SITL's local NED (origin ``scenario.local_origin_ned_m``), the world
+    and the truth in the scenario's NED, as in the full loop."""
 
     def __init__(self, scenario: Scenario, seed: int) -> None:
         world_ss, sensor_ss = np.random.SeedSequence(seed).spawn(2)  # as sim.sitl.Autopilot
         self.world = World(scenario, np.random.default_rng(world_ss), np.random.default_rng(sensor_ss))
         self.offset_m = scenario.sensors.odour_height_offset_m
+        self.origin_ned_m = scenario.local_origin_ned_m
+        start = [float(x) - o for x, o in zip(scenario.vehicle_start_ned_m, self.origin_ned_m, strict=True)]
         v = scenario.vehicle
         dt = scenario.world.dt_s
         super().__init__(
             self._odour,
             self._wind,
             dt_s=dt,
-            start_ned_m=tuple(float(x) for x in scenario.vehicle_start_ned_m),
+            start_ned_m=(start[0], start[1], start[2]),
             velocity_tau_s=dt,  # a = dt / tau = 1: the commanded velocity at once
             max_speed_m_s=v.max_speed_m_s,
             climb_speed_m_s=v.takeoff_speed_m_s,
@@ -268,14 +271,15 @@ class IdealVehicle(FakeVehicle):
 
     def _odour(self, t_s: float, pos: tuple[float, float, float]) -> float:
         self.world.advance_to(t_s)
-        return self.world.concentration_ned(pos[0], pos[1], -pos[2] + self.offset_m)
+        o = self.origin_ned_m
+        return self.world.concentration_ned(pos[0] + o[0], pos[1] + o[1], -pos[2] + self.offset_m)
 
     def _wind(self, t_s: float, pos: tuple[float, float, float]) -> tuple[float, float]:
         return self.world.wind_at_vehicle_ned(t_s)
 
     def _physics(self) -> None:
         super()._physics()
-        n, e, d = self.pos
+        n, e, d = (p + o for p, o in zip(self.pos, self.origin_ned_m, strict=True))
         x, y = self.world.frame.to_plume(n, e)
         in_air = self.armed and d < -0.1
         self.truth.update(self.t_s, self.dt_s, n, e, -d, x, y, in_air)
