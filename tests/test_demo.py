@@ -4,6 +4,7 @@ simulator's truth, with logs and a PNG."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -12,7 +13,7 @@ import yaml
 
 from plume_pilot import dataconf
 from plume_pilot.cli import build_parser, main
-from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, judge
+from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, judge, run_demo, source_estimate_error_m
 from plume_pilot.mission import load_mission
 from plume_pilot.testing import fly_against_sitl
 from sim.sitl.scenario import Scenario
@@ -55,6 +56,44 @@ def test_demo_flies_and_reports(tmp_path, capsys, speed):
     assert v["source_estimate_error_m"] < 8.0
     idle = json.loads((out / "truth.jsonl").read_text().splitlines()[-1])["link"]["lockstep_idle"]
     assert idle == 0
+
+
+def test_the_pilot_flies_the_same_search_in_either_local_frame(tmp_path):
+    # The pilot works in whatever local NED the autopilot gives it: with the origin at the
+    # start (home, the default) and below the source (the old frame) the lockstep flight is
+    # the same in the truth, to the rounding of float32 positions on the wire, and its
+    # estimate differs by exactly the start's position, which the error takes out.
+    runs = {}
+    for origin in ("home", "source"):
+        scen = yaml.safe_load(DEMO_SCENARIO.read_text())
+        scen["vehicle_start_ned_m"] = [0.2, 8.0, 0.0]
+        scen["local_origin"] = origin
+        sp = tmp_path / f"{origin}.yaml"
+        sp.write_text(yaml.safe_dump(scen))
+        r = run_demo(DEMO_MISSION, sp, out_dir=tmp_path / origin, seed=3, plot=False, quiet=True)
+        states = [json.loads(ln) for ln in (tmp_path / origin / "truth.jsonl").read_text().splitlines()]
+        runs[origin] = (r, [s["plume_xy_m"] for s in states if s["type"] == "state"])
+    (home, home_xy), (old, old_xy) = runs["home"], runs["source"]
+    assert (
+        home["success"]
+        and old["success"]
+        and home["pilot"]["outcome"] == old["pilot"]["outcome"] == "arrived"
+    )
+    assert len(home_xy) == len(old_xy)
+    assert max(math.dist(a, b) for a, b in zip(home_xy, old_xy, strict=True)) < 0.01
+    eh, eo = home["pilot"]["source_estimate"]["ned_m"], old["pilot"]["source_estimate"]["ned_m"]
+    assert (eo[0] - eh[0], eo[1] - eh[1]) == pytest.approx((0.2, 8.0), abs=1e-3)
+    err_h, err_o = home["verdict"]["source_estimate_error_m"], old["verdict"]["source_estimate_error_m"]
+    assert err_h == pytest.approx(err_o, abs=1e-3) and err_h < 2.0
+
+
+def test_source_estimate_error_takes_the_local_origin_out():
+    sc = Scenario(source_ned_m=[1.0, -2.0], vehicle_start_ned_m=[4.0, 2.0, 0.0])
+    # Local (-3, -4) is the source (the start is at (4, 2) of the scenario, the source at (1, -2)).
+    assert source_estimate_error_m((-3.0, -4.0), sc) == pytest.approx(0.0)
+    assert source_estimate_error_m((0.0, 0.0), sc) == pytest.approx(5.0)  # the start itself
+    old = Scenario(source_ned_m=[1.0, -2.0], vehicle_start_ned_m=[4.0, 2.0, 0.0], local_origin="source")
+    assert source_estimate_error_m((3.0, 4.0), old) == pytest.approx(5.0)  # local = from the source
 
 
 @pytest.mark.sitl(scenario=str(DEMO_SCENARIO), seed=3)

@@ -6,11 +6,12 @@ ground truth judges where the vehicle really went."""
 
 from __future__ import annotations
 
+import math
 import threading
 
 import pytest
 from mavsdk.plugins.action import Action
-from mavsdk.plugins.offboard import Offboard, VelocityNedYaw
+from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 from mavsdk_util import mavsdk_sitl
 from sitl_util import read_truth
@@ -86,3 +87,37 @@ def test_mavsdk_connects_arms_takes_off_flies_offboard_reads_wind_and_lands(tmp_
     offb = [r for r in recs if r["type"] == "state" and r["mode"] == "OFFBOARD"]
     assert offb[-1]["ned_m"][1] < offb[0]["ned_m"][1] - 3.0  # truth agrees: it flew west
     assert final["failsafes"] == []
+
+
+def test_mavsdk_position_ned_zero_hovers_above_the_take_off_point(tmp_path):
+    # PositionNedYaw(0, 0, -5) means 5 m above the take-off point on PX4 (the EKF2 origin is
+    # where the vehicle booted), so also here: not above the odour source 20 m away.
+    truth = tmp_path / "truth.jsonl"
+    with mavsdk_sitl(tmp_path, "--speed", "3", "--seed", "2", "--truth", str(truth)) as system:
+        tel, act, off = Telemetry(system), Action(system), Offboard(system)
+        health, pv, in_air, armed, mode = Latest(), Latest(), Latest(), Latest(), Latest()
+        tel.subscribe_health_all_ok(health)
+        tel.subscribe_position_velocity_ned(pv)
+        tel.subscribe_in_air(in_air)
+        tel.subscribe_armed(armed)
+        tel.subscribe_flight_mode(mode)
+        health.wait(bool, 20, "health all OK")
+        act.set_takeoff_altitude(2.0)
+        act.arm()
+        armed.wait(bool, 10, "armed")
+        act.takeoff()
+        p = pv.wait(lambda v: -v.position.down_m > 1.9, 30, "take-off to 2 m")
+        assert math.hypot(p.position.north_m, p.position.east_m) < 0.1  # local origin: here
+        off.set_position_ned(PositionNedYaw(0.0, 0.0, -5.0, 0.0))
+        off.start()
+        mode.wait(lambda v: v == FlightMode.OFFBOARD, 10, "OFFBOARD")
+        p = pv.wait(lambda v: -v.position.down_m > 4.9, 30, "climb to 5 m")
+        assert math.hypot(p.position.north_m, p.position.east_m) < 0.1
+        act.land()
+        in_air.wait(lambda v: v is False, 30, "landed")
+    recs = read_truth(truth)
+    offb = [r for r in recs if r["type"] == "state" and r["mode"] == "OFFBOARD"]
+    top = min(offb, key=lambda r: r["ned_m"][2])
+    # The truth: 5 m above the start (0, 20) of the scenario, 20 m downwind of the source.
+    assert top["ned_m"] == pytest.approx([0.0, 20.0, -5.0], abs=0.15)
+    assert top["plume_xy_m"] == pytest.approx([20.0, 0.0], abs=0.15)
