@@ -22,7 +22,7 @@ sensor:                          # the odour sensor's decision: reading -> detec
   slope_window_s: 0.25
 strategy:
   navigator:                     # plume_pilot.navigation.NavigatorParams
-    strategy: crossing_time      # or internal_counter (fixed counter-turn legs of counter_s)
+    strategy: crossing_time      # or internal_counter (fixed counter-turn legs of counter_s), upwind, infotaxis
     ground_speed_m_s: 0.5
     alpha_min_deg: 30.0          # cast angle to upwind, drawn uniformly in [min, max] per cycle
     alpha_max_deg: 120.0
@@ -31,7 +31,7 @@ strategy:
     cast_growth: 1.2             # expanding only: each leg this factor longer than the last
     count_resolution_s: 0.25     # episodes and legs shorter than this are not counted (summary metrics only)
     min_wind_m_s: 1.0e-6         # below this the upwind direction is undefined: hover
-    infotaxis:                   # strategy infotaxis only (plume_pilot.infotaxis; experiments only, not yet flown by the pilot)
+    infotaxis:                   # strategy infotaxis only (plume_pilot.infotaxis; missions/infotaxis.yaml flies it)
       grid_upwind_m: 22.0        # the belief's grid around the first detection, in the wind frame
       grid_downwind_m: 2.0
       grid_half_width_m: 5.0
@@ -66,6 +66,7 @@ arrival:                         # the pilot cannot know the source: no odour li
   near_level: null               # leash, upwind exit and lost engage once a reading >= this (null: at once)
   near_hold_s: null              # with near_level: ... only this long after the newest such reading (null: for good)
   confirm_level: null            # a re-entry confirms the edge only if it met a reading >= this (null: any)
+  max_entropy_bits: null         # infotaxis only: also arrive once the belief's entropy is <= this (bits), at its maximum
 search:                          # before the first detection
   sweep: null                    # null: hover until odour | {width_m, leg_upwind_m, speed_m_s}: zigzag across
                                  # the wind, width_m wide, each leg leg_upwind_m further upwind

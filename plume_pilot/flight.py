@@ -28,6 +28,7 @@ import numpy as np
 
 from plume_pilot.metrics import flight_metrics
 from plume_pilot.mission import SAMPLE_FIELDS, Mission, MissionResult, MissionRunner, Outcome, Sample
+from plume_pilot.navigation import Strategy
 from plume_pilot.vehicle import Vehicle, VehicleError
 
 # The vehicle backend's log in a flight's log directory (MavlinkVehicle(tlog=...)).
@@ -372,13 +373,26 @@ def source_estimate_summary(runner: MissionRunner, mission: Mission) -> dict:
         "n_reentries": 0,
         "ned_m": None,
         "peak_odour": runner.peak_odour,
-        "how": "upwind edge of the detections (wind frame) over the plume re-entries, "
-        f"moved {mission.arrival.edge_offset_m:g} m upwind",
+        "how": _estimate_how(mission),
     }
     if est is not None:
         out.update(est.as_dict())
         out["ned_m"] = [est.north_m, est.east_m, -mission.search_altitude_m]
     return out
+
+
+def _estimate_how(mission: Mission) -> str:
+    nav = mission.strategy.navigator
+    if nav.strategy is Strategy.INFOTAXIS:
+        return (
+            "maximum of the infotaxis belief over the source position (grid of "
+            f"{nav.infotaxis.cell_m:g} m cells in the wind frame of the first detection); "
+            "uncertainty: the belief's RMS distance from it"
+        )
+    return (
+        "upwind edge of the detections (wind frame) over the plume re-entries, "
+        f"moved {mission.arrival.edge_offset_m:g} m upwind"
+    )
 
 
 def _json_default(o: object) -> object:

@@ -250,6 +250,35 @@ class InfotaxisNavigator:
         self.log_b[idx] = 0.0
         self.phase[idx] = Phase.IN_PUFF
 
+    # -- the belief, read (flight: the source estimate and the entropy arrival rule) --------
+    def belief(self, i: int = 0) -> np.ndarray | None:
+        """Flier ``i``'s belief over the cells (G,), normalised, with the no-detection factors
+        of the leg flown since its last decision applied (without changing its state, so
+        reading it never changes the flight); None before its first detection."""
+        if self.phase[i] == Phase.WAIT:
+            return None
+        lb = self.log_b[i].copy()
+        if self.leg_clean_s[i] > 0:
+            j = np.array([i])
+            u, w = self._wind_frame(j, 0.5 * (self.leg_start[j] + self.pos[j]))
+            lb -= self.leg_clean_s[i] * np.exp(self._log_rate(j, u, w)[0])
+        b = np.exp(lb - lb.max())
+        return b / b.sum()
+
+    def cell_positions_m(self, i: int = 0) -> np.ndarray:
+        """The cells' centres (G, 2) in the frame of the position and wind inputs."""
+        ax = self.axis[i]
+        perp = np.array([-ax[1], ax[0]])
+        return self.origin[i] + self.cell_u[:, None] * ax + self.cell_w[:, None] * perp
+
+    def entropy_bits(self, i: int = 0) -> float | None:
+        """Shannon entropy of flier ``i``'s belief, bits; None before its first detection."""
+        b = self.belief(i)
+        if b is None:
+            return None
+        nz = b[b > 0]
+        return float(-(nz * np.log2(nz)).sum())
+
     def counters(self) -> dict[str, np.ndarray]:
         out = {k: v.copy() for k, v in vars(self.state).items()}
         out["casts_begun"] = self.state.search_cycles.astype(np.int64)

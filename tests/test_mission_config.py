@@ -42,10 +42,34 @@ BAD = [
     ("old strategy key", "strategy:\n  odour_threshold: 0.1\n", "strategy.odour_threshold", "unknown key"),
     ("bad threshold", "sensor:\n  threshold: 0\n", "sensor.threshold", "> 0"),
     (
-        "infotaxis in flight",
-        "strategy:\n  navigator: {strategy: infotaxis}\n",
-        "strategy.navigator.strategy",
-        "experiments only",
+        "infotaxis cell not dividing the grid",
+        "strategy:\n  navigator: {strategy: infotaxis, infotaxis: {cell_m: 0.7}}\n",
+        "strategy.navigator.infotaxis.grid_upwind_m",
+        "must divide the grid",
+    ),
+    (
+        "infotaxis likelihood not positive",
+        "strategy:\n  navigator: {strategy: infotaxis, infotaxis: {model: {diffusivity_m2_s: 0}}}\n",
+        "strategy.navigator.infotaxis.model.diffusivity_m2_s",
+        "> 0",
+    ),
+    (
+        "infotaxis grid not positive",
+        "strategy:\n  navigator: {strategy: infotaxis, infotaxis: {grid_half_width_m: -5}}\n",
+        "strategy.navigator.infotaxis.grid_half_width_m",
+        "> 0",
+    ),
+    (
+        "entropy arrival without a belief",
+        "arrival:\n  max_entropy_bits: 2.0\n",
+        "arrival.max_entropy_bits",
+        "only with strategy.navigator.strategy infotaxis",
+    ),
+    (
+        "entropy limit not positive",
+        "strategy:\n  navigator: {strategy: infotaxis}\narrival:\n  max_entropy_bits: 0\n",
+        "arrival.max_entropy_bits",
+        "> 0",
     ),
 ]
 

@@ -13,7 +13,6 @@ from plume_pilot import dataconf
 from plume_pilot.dataconf import ConfigError, check_finite, check_int, check_positive, check_range
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
-from sim.errors import ParameterError
 
 
 class Action(enum.Enum):
@@ -77,13 +76,6 @@ class StrategyConfig:
         check_positive("step_hz", self.step_hz)
         check_range("step_hz", self.step_hz, 0.0, 50.0)
         check_int("seed", self.seed, 0)
-        if self.navigator.strategy is Strategy.INFOTAXIS:
-            # Flown in the experiments only: the flight loop has no position input to its
-            # belief, no source estimate from it, and no arrival rule on its entropy yet.
-            raise ParameterError(
-                "navigator.strategy",
-                "infotaxis runs in experiments only, not yet in flight; use crossing_time (or upwind)",
-            )
 
 
 @dataclass(frozen=True)
@@ -148,10 +140,14 @@ class Arrival:
     # A gap in a meandering plume is re-entered among weak, old puffs; the source's end
     # among young, strong ones.
     confirm_level: float | None = None
+    # Infotaxis only (refused with another strategy): arrival is also declared once the
+    # belief's entropy is at most this many bits, and the vehicle flies to the belief's
+    # maximum (None: off; plume_pilot.mission.belief).
+    max_entropy_bits: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
-        for n in ("near_level", "near_hold_s", "confirm_level"):
+        for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits"):
             if getattr(self, n) is not None:
                 check_positive(n, getattr(self, n))
         if self.upwind_exit_m is not None:
@@ -351,11 +347,24 @@ class Mission:
 
 def load_mission(path: str | Path) -> Mission:
     """Load and validate a mission file; raises :class:`plume_pilot.dataconf.ConfigError`."""
-    return dataconf.load(Mission, path)
+    return _check_strategy_keys(dataconf.load(Mission, path), str(path))
 
 
 def mission_from_dict(data: dict, source: str = "<dict>") -> Mission:
-    return dataconf.from_dict(Mission, data, source=source)
+    return _check_strategy_keys(dataconf.from_dict(Mission, data, source=source), source)
+
+
+def _check_strategy_keys(m: Mission, source: str) -> Mission:
+    """Keys a file may give only with the strategy that reads them. (Checked on the file, not
+    the dataclass: a campaign's baseline or grid may swap the strategy of a mission.)"""
+    if m.arrival.max_entropy_bits is not None and m.strategy.navigator.strategy is not Strategy.INFOTAXIS:
+        raise ConfigError(
+            "the belief's entropy exists only with strategy.navigator.strategy infotaxis, "
+            f"not {m.strategy.navigator.strategy.value}",
+            "arrival.max_entropy_bits",
+            source,
+        )
+    return m
 
 
 def fill_threshold(mission: Mission, threshold: float) -> Mission:

@@ -12,14 +12,17 @@ from collections.abc import Callable
 import numpy as np
 
 from plume_pilot.detector import OdourDetector
+from plume_pilot.infotaxis import InfotaxisNavigator, make_navigator
+from plume_pilot.mission.belief import belief_estimate
 from plume_pilot.mission.outcome import MissionEnd, Outcome
 from plume_pilot.mission.rules import PlumeLostRule, line_hold_velocity
 from plume_pilot.mission.schema import Action, Mission
 from plume_pilot.mission.source import ArrivalPhase, ArrivalRule, SourceEstimate
 from plume_pilot.mission.sweep import CrosswindSweep
-from plume_pilot.navigation import Navigator, Phase
+from plume_pilot.navigation import Phase
 from plume_pilot.vehicle.base import Telemetry, Vehicle
 
+Vec2 = tuple[float, float]
 # The navigator's phases that fly upwind (the line hold applies to them).
 _UPWIND = (Phase.IN_PUFF, Phase.SURGE)
 
@@ -41,9 +44,12 @@ class PlumeSearch:
         self.event, self.warn_once, self.failsafes = event, warn_once, failsafes
         s = mission.strategy
         rng = np.random.default_rng(s.seed)
-        self.navigator = Navigator(s.navigator, rng.integers(0, 2**63, size=1, dtype=np.uint64))
+        self.navigator = make_navigator(s.navigator, rng.integers(0, 2**63, size=1, dtype=np.uint64))
         self.detector = OdourDetector(mission.sensor)
-        self.arrival = ArrivalRule(mission.arrival)
+        # Infotaxis: the source estimate is its belief's maximum, not the detections' edge.
+        infotaxis = isinstance(self.navigator, InfotaxisNavigator)
+        estimator = (lambda n, odour: belief_estimate(self.navigator, n, odour)) if infotaxis else None
+        self.arrival = ArrivalRule(mission.arrival, estimator)
         self.plume_lost = PlumeLostRule(mission.plume_lost)
         self.t_first_detection_s: float | None = None
         self.t_last_detection_s: float | None = None
@@ -78,8 +84,8 @@ class PlumeSearch:
         t = tel.t_s
         before = self.arrival.phase
         peak, detected = self.sense(tel, t_prev_s)
-        vn, ve = self.navigate(t, detected, wind)
         pos = (tel.position_ned_m[0], tel.position_ned_m[1])
+        vn, ve = self.navigate(t, detected, wind, pos)
         if detected:
             self._on_detection(tel, peak)
             self._line_anchor = pos
@@ -94,6 +100,7 @@ class PlumeSearch:
             self.arrival.frame.update(t, wind)
             vn, ve = self._wide_cast(t, wind)
         else:
+            self._check_entropy(t)
             vn, ve = self.arrival.step(t, pos, (vn, ve), wind)
             if self.arrival.phase is not before:
                 self.event(self._phase_text(before))
@@ -142,10 +149,29 @@ class PlumeSearch:
         self.peak = peak
         return peak, detected
 
-    def navigate(self, t_s: float, detected: bool, wind: tuple[float, float]) -> tuple[float, float]:
-        out = self.navigator.step(t_s, np.array([detected]), np.array([wind], dtype=float))
+    def navigate(
+        self, t_s: float, detected: bool, wind: tuple[float, float], pos_ne_m: Vec2 | None = None
+    ) -> tuple[float, float]:
+        """The navigator's velocity; infotaxis also gets the vehicle's position (its belief
+        is updated where the vehicle is, not where its commands would have taken it)."""
+        args = (t_s, np.array([detected]), np.array([wind], dtype=float))
+        if isinstance(self.navigator, InfotaxisNavigator) and pos_ne_m is not None:
+            out = self.navigator.step(*args, position_m=np.array([pos_ne_m], dtype=float))
+        else:
+            out = self.navigator.step(*args)
         self.nav_phase = Phase(int(out.phase[0]))
         return float(out.velocity_m_s[0, 0]), float(out.velocity_m_s[0, 1])
+
+    def _check_entropy(self, t_s: float) -> None:
+        """Infotaxis with ``arrival.max_entropy_bits``: arrival once the belief's entropy is
+        at most that (the flight then goes to the belief's maximum)."""
+        limit = self.mission.arrival.max_entropy_bits
+        if limit is None or not isinstance(self.navigator, InfotaxisNavigator) or self.arrival.declared_phase:
+            return
+        s_bits = self.navigator.entropy_bits(0)
+        if s_bits is not None and s_bits <= limit:
+            # The phase change (to the flight to the estimate) is reported by step().
+            self.arrival.declare(t_s, f"belief entropy {s_bits:.2f} bits <= max_entropy_bits {limit:g}")
 
     def _on_detection(self, tel: Telemetry, peak: float) -> None:
         if self.peak_odour is None or peak > self.peak_odour:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from plume_pilot.mission.rules import transit_velocity
@@ -180,10 +181,19 @@ class ArrivalPhase(enum.Enum):
 
 class ArrivalRule:
     """See the module docstring. ``step`` returns the velocity to fly (the navigator's,
-    leashed, or the rule's own); ``arrived`` says when the vehicle is at the estimate."""
+    leashed, or the rule's own); ``arrived`` says when the vehicle is at the estimate.
 
-    def __init__(self, cfg: Arrival) -> None:
+    ``estimator(n_reentries, strongest_reading)``, if given, replaces the upwind edge as the
+    source estimate (declared, flown to, reported): infotaxis's belief maximum. The edge
+    still decides *when* arrival is declared; :meth:`declare` declares it on another
+    rule's word (the belief's entropy)."""
+
+    def __init__(
+        self, cfg: Arrival, estimator: Callable[[int, float], SourceEstimate | None] | None = None
+    ) -> None:
         self.cfg = cfg
+        self._estimator = estimator
+        self._reason: str | None = None  # why another rule declared arrival
         self.frame = WindFrame(cfg.wind_average_s)
         self.edge = UpwindEdge(cfg, self.frame)
         self.phase = ArrivalPhase.TRACK
@@ -232,7 +242,7 @@ class ArrivalRule:
             self.edge.add(ne_m, reading)
             after = self.edge.edge()
             if self.frame.along_m(after[:2]) < self.frame.along_m(before[:2]):
-                self.declared = self.edge.estimate(self.n_reentries)
+                self.declared = self._estimate()
                 self._target, self._pass_legs = self._pass_end(), []
             return
         if self.phase in (ArrivalPhase.RETURN, ArrivalPhase.SEEK):
@@ -245,8 +255,28 @@ class ArrivalRule:
         self.upwind_since_detection_m = 0.0
         self.edge.add(ne_m, reading)
 
+    def _estimate(self) -> SourceEstimate | None:
+        if self._estimator is not None:
+            est = self._estimator(self.n_reentries, self.edge.strongest)
+            if est is not None:
+                return est
+        return self.edge.estimate(self.n_reentries)
+
     def estimate(self) -> SourceEstimate | None:
-        return self.declared or self.edge.estimate(self.n_reentries)
+        return self.declared or self._estimate()
+
+    def declare(self, t_s: float, reason: str) -> bool:
+        """Declare arrival now (another rule's decision, ``reason``): fly to the estimate.
+        False (nothing done) when already declared or there is no estimate yet."""
+        if self.declared_phase:
+            return False
+        est = self._estimate()
+        if est is None:
+            return False
+        self.declared, self._reason = est, reason
+        self._target = (est.north_m, est.east_m)
+        self._set(ArrivalPhase.GOTO, t_s)
+        return True
 
     def _set(self, phase: ArrivalPhase, t_s: float) -> None:
         self.phase, self._t_phase_s = phase, t_s
@@ -278,7 +308,7 @@ class ArrivalRule:
             and self.edge.strongest >= c.odour_level
             and edge is not None
         ):
-            self.declared = self.edge.estimate(self.n_reentries)
+            self.declared = self._estimate()
             self._target = (self.declared.north_m, self.declared.east_m)
             if c.confirm_pass_m is not None and self.frame.downwind is not None:
                 # Through the estimate, then on upwind of it.
@@ -299,7 +329,7 @@ class ArrivalRule:
         ``deadline_s``: then the pass ends now."""
         if self.deadline_s is None:
             return False
-        e = self.edge.estimate(self.n_reentries)
+        e = self._estimate()
         back_s = math.hypot(pos_ne_m[0] - e.north_m, pos_ne_m[1] - e.east_m) / self.cfg.goto_speed_m_s
         return t_s + back_s + _PASS_MARGIN_S >= self.deadline_s
 
@@ -326,7 +356,7 @@ class ArrivalRule:
                 self._set(ArrivalPhase.PASS, t_s)
                 return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
             # Pass done: the estimate from the edge as it now is (odour on the pass moved it).
-            self.declared = self.edge.estimate(self.n_reentries)
+            self.declared = self._estimate()
             self._target = (self.declared.north_m, self.declared.east_m)
             self._set(ArrivalPhase.GOTO, t_s)
         if self.phase is ArrivalPhase.GOTO:
@@ -374,6 +404,9 @@ class ArrivalRule:
 
     def reason(self) -> str:
         e = self.declared
+        if self._reason is not None:
+            where = f"N {e.north_m:.1f} E {e.east_m:.1f} +- {e.uncertainty_m:.1f} m"
+            return f"{self._reason}; source estimate {where}"
         return (
             f"re-entered the plume {self.n_reentries}x and left it upwind without its upwind edge "
             f"moving ({self.confirmations} confirmations); source estimate N {e.north_m:.1f} "
