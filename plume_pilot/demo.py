@@ -20,7 +20,7 @@ from pathlib import Path
 from plume_pilot import dataconf, resources
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import fill_threshold, load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.sitl import belief_reach_error, load_scenario, world_threshold
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.process import SitlProcess, read_truth
@@ -135,7 +135,11 @@ def run_demo(
     # Absolute: the SITL subprocess runs from the package root, not the caller's directory.
     out = (out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    mission = fill_threshold(load_mission(mission_path), world_threshold(load_scenario(scenario_path)))
+    scenario = load_scenario(scenario_path)
+    mission = fill_threshold(load_mission(mission_path), world_threshold(scenario))
+    unreachable = belief_reach_error(mission, scenario)
+    if unreachable is not None:
+        raise dataconf.ConfigError(unreachable[1], unreachable[0], f"{mission_path} (in {scenario_path})")
     truth = out / "truth.jsonl"
     lockstep = speed is None
     vehicle = MavlinkVehicle("udpin:127.0.0.1:0", tlog=out / "flight.tlog", lockstep=lockstep)

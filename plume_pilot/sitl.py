@@ -12,12 +12,15 @@ from pathlib import Path
 
 from plume_pilot import resources
 from plume_pilot.dataconf import load
+from plume_pilot.mission.belief import check_belief_reach
+from plume_pilot.mission.schema import Mission
 from sim.plume import reference_threshold
 from sim.sitl.anemometer import AnemometerPort
 from sim.sitl.autopilot import Autopilot
 from sim.sitl.link import key_from_passphrase
 from sim.sitl.runner import Runner
 from sim.sitl.scenario import Scenario
+from sim.sitl.world import PlumeFrame
 
 
 def load_scenario(path: str | Path | None) -> Scenario:
@@ -34,6 +37,16 @@ def world_threshold(scenario: Scenario) -> float:
     """The detection threshold of the scenario's world (the SITL's odour sensor reports
     concentrations of its plume): what a mission flown in it leaves to the world."""
     return reference_threshold(scenario.world.plume)
+
+
+def belief_reach_error(mission: Mission, scenario: Scenario) -> tuple[str, str] | None:
+    """Why ``mission``'s infotaxis belief cannot hold the scenario's source from where the
+    search begins (its transit point, else the vehicle's start): the mission key and the
+    reason; None if it can, or if the mission flies no belief."""
+    t = mission.transit
+    start = (t.north_m, t.east_m) if t is not None else tuple(scenario.vehicle_start_ned_m[:2])
+    x, y = PlumeFrame(scenario.wind_from_deg, tuple(scenario.source_ned_m[:2])).to_plume(*start)
+    return check_belief_reach(mission.strategy.navigator, x, y)
 
 
 def parse_signing_key(text: str) -> bytes:

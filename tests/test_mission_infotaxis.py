@@ -7,9 +7,11 @@ from __future__ import annotations
 import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 
+from plume_pilot.cli import main
 from plume_pilot.flight import fly_mission
 from plume_pilot.infotaxis import InfotaxisNavigator
 from plume_pilot.infotaxis_model import EncounterModel
@@ -18,6 +20,7 @@ from plume_pilot.mission.belief import check_belief_reach
 from plume_pilot.navigation import NavigatorParams
 from plume_pilot.vehicle.fake import FakeVehicle
 
+ROOT = Path(__file__).resolve().parent.parent
 SRC = (10.0, 0.0)  # (north, east); the wind blows south, so the plume trails south of it
 
 
@@ -154,3 +157,21 @@ def test_the_grid_must_hold_the_source_from_the_start():
     key, reason = check_belief_reach(nav, 10.0, -6.0)
     assert key == "strategy.navigator.infotaxis.grid_half_width_m" and "6.0 m crosswind" in reason
     assert check_belief_reach(NavigatorParams(), 300.0, 50.0) is None  # no belief, no grid
+
+
+def test_demo_refuses_a_grid_that_cannot_hold_the_source(tmp_path, capsys):
+    # The demo world's vehicle starts 15 m downwind of the source: a grid reaching 10 m
+    # upwind of the first detection cannot hold it. Refused before the SITL starts.
+    text = (
+        (ROOT / "missions" / "infotaxis.yaml")
+        .read_text()
+        .replace("grid_upwind_m: 22.0", "grid_upwind_m: 10.0")
+    )
+    f = tmp_path / "short.yaml"
+    f.write_text(text)
+    rc = main(["demo", "--mission", str(f), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert str(f) in err and "strategy.navigator.infotaxis.grid_upwind_m" in err and "15.0 m downwind" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out" / "sitl.log").exists()
