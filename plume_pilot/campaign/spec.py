@@ -21,8 +21,8 @@ from plume_pilot import dataconf, resources
 from plume_pilot.dataconf import ConfigError, check_int, check_positive
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, fill_threshold, load_mission
-from plume_pilot.navigation import CastVariant
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.navigation import CastVariant, Strategy
+from plume_pilot.sitl import belief_reach_error, load_scenario, world_threshold
 from sim.sensor_presets import ODOUR_PRESETS
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
 from sim.sitl.world import PlumeFrame
@@ -133,6 +133,16 @@ def _cast(m: Mission, v: str) -> Mission:
     return dataclasses.replace(m, strategy=dataclasses.replace(m.strategy, navigator=nav))
 
 
+def _strategy(m: Mission, v: str) -> Mission:
+    """The mission flown with navigator strategy ``v``; the entropy arrival rule is dropped
+    for a strategy without a belief (it has nothing to read)."""
+    nav = dataclasses.replace(m.strategy.navigator, strategy=Strategy(v))
+    arrival = m.arrival
+    if nav.strategy is not Strategy.INFOTAXIS:
+        arrival = dataclasses.replace(arrival, max_entropy_bits=None)
+    return dataclasses.replace(m, strategy=dataclasses.replace(m.strategy, navigator=nav), arrival=arrival)
+
+
 # Grid factor -> (what it sets, how it applies to a scenario; None: not a scenario change).
 GRID_KEYS: dict[str, tuple[str, Any]] = {
     "turbulence_intensity": (
@@ -170,13 +180,16 @@ GRID_KEYS: dict[str, tuple[str, Any]] = {
     # variant the mission's navigator flies (a mission change, not a world one).
     "start_crosswind_m": ("start crosswind offset, plume frame, m (left of downwind +)", _start_crosswind),
     "cast": ("strategy.navigator.cast: paper, centred or expanding", None),
+    # The navigator's strategy (the mission's other keys, infotaxis's grid included, kept).
+    "strategy": ("strategy.navigator.strategy: crossing_time, internal_counter, upwind or infotaxis", None),
 }
 # Factors that change the mission rather than the world: name -> how.
-MISSION_KEYS: dict[str, Any] = {"cast": _cast}
+MISSION_KEYS: dict[str, Any] = {"cast": _cast, "strategy": _strategy}
 # Factors whose values are words, each with its allowed values.
 _WORDS: dict[str, tuple[str, ...]] = {
     "autopilot": FLAVOURS,
     "cast": tuple(c.value for c in CastVariant),
+    "strategy": tuple(s.value for s in Strategy),
     "vehicle_model": VEHICLE_MODELS,
     "odour_sensor": tuple(ODOUR_PRESETS),
     "wind_source": WIND_SOURCES,
@@ -355,7 +368,7 @@ def load_campaign(path: str | Path, *, flights: int | None = None, seed: int | N
     cells: list[dict] = [{}]
     for k, v in zip(keys, values, strict=True):
         cells = [{**c, k: x} for c in cells for x in v]
-    return Campaign(
+    campaign = Campaign(
         spec=spec,
         source=source,
         mission_path=mission_path,
@@ -366,6 +379,17 @@ def load_campaign(path: str | Path, *, flights: int | None = None, seed: int | N
         n_flights=spec.flights if flights is None else int(flights),
         seed=spec.seed if seed is None else int(seed),
     )
+    _check_belief_reach(campaign, mission_path)
+    return campaign
+
+
+def _check_belief_reach(c: Campaign, mission_path: Path) -> None:
+    """Every cell that flies infotaxis has a belief grid that holds its world's source."""
+    for i, cell in enumerate(c.cells):
+        f = c.flight(i)
+        err = belief_reach_error(f.mission, f.scenario)
+        if err is not None:
+            raise ConfigError(f"{err[1]} (grid cell {cell} of {c.source})", err[0], str(mission_path))
 
 
 def scenario_yaml(sc: Scenario) -> str:
