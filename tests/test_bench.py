@@ -148,3 +148,16 @@ def test_bench_campaign_dask_one_and_two_workers_same_flights(tmp_path: Path) ->
     assert res["same flights.csv but wall_s"] is True
     assert res["wall time, 2 Dask worker(s), median (s)"] > 0
     assert res["cores busy on average, 1 worker(s) and their flights"] > 0
+
+
+def test_bench_infotaxis_step_times_every_step(capsys: pytest.CaptureFixture) -> None:
+    from plume_pilot.bench.infotaxis_step import bench_infotaxis_step
+
+    r = bench_infotaxis_step(1)
+    # Every search step was timed, and each contains one navigator step.
+    assert r["steps timed"] > 100
+    assert 0 < r["navigator step median (ms)"] <= r["search step median (ms)"]
+    assert r["navigator step p99 (ms)"] <= r["navigator step max (ms)"]
+    assert r["step budget (ms)"] == 100.0
+    assert cli.main(["bench", "--infotaxis-step", "--infotaxis-flights", "0"]) == 2
+    assert "--infotaxis-flights must be >= 1" in capsys.readouterr().err

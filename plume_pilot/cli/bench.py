@@ -114,6 +114,14 @@ def _register_soak(p: argparse.ArgumentParser) -> None:
         "(sim/sitl/README.md, Vehicle dynamics).",
     )
     v.add_argument("--vehicle-step", metavar="PNG", help="write the step-response figure here instead")
+    i = p.add_argument_group(
+        "the pilot's step with infotaxis (--infotaxis-step)",
+        "Times the navigator step (N = 1) and the whole search step over full flights of "
+        "missions/infotaxis.yaml in the demo world on the in-process ideal vehicle; median, p99, "
+        "max against the 10 Hz step budget, and the margin on a machine assumed 4x slower.",
+    )
+    i.add_argument("--infotaxis-step", action="store_true", help="run only this measurement")
+    i.add_argument("--infotaxis-flights", type=int, default=3, help="flights timed (world seeds 0..)")
     g.add_argument("--soak", action="store_true", help="run the robustness soak instead of the bench")
     g.add_argument("--frames", type=int, default=100_000, help="junk datagrams over the junk flights")
     g.add_argument("--flights", type=int, default=50, help="consecutive lockstep flights")
@@ -147,6 +155,16 @@ def run(args: argparse.Namespace) -> int:
 
     if getattr(args, "soak", False):
         return _run_soak(args)
+    if getattr(args, "infotaxis_step", False):
+        from plume_pilot.bench.infotaxis_step import bench_infotaxis_step
+
+        if args.infotaxis_flights < 1:
+            print("plume-pilot bench: error: --infotaxis-flights must be >= 1", file=sys.stderr)
+            return 2
+        _print_section(
+            "the pilot's step with infotaxis", bench_infotaxis_step(args.infotaxis_flights), sys.stdout
+        )
+        return 0
     if getattr(args, "vehicle_step", None):
         from plume_pilot.report.vehicle_step import write_step_figure
 
