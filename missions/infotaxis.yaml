@@ -3,8 +3,8 @@
 # geofence, failsafes -- is the demo's. Fly it in the demo world:
 #   plume-pilot demo --mission missions/infotaxis.yaml --seed S
 # The source estimate is the belief's maximum (summary.json source_estimate.how says so);
-# the demo's upwind-edge rule still decides when arrival is declared, and so does the
-# belief's entropy falling to arrival.max_entropy_bits.
+# the demo's upwind-edge rule decides when arrival is declared, and the vehicle flies to
+# the estimate. arrival.max_entropy_bits (off here, see below) would also declare it.
 name: infotaxis
 takeoff_altitude_m: 2.0
 search_altitude_m: 2.0
@@ -52,10 +52,13 @@ arrival:
   # 5000-5039 and 5100-5199.
   confirm_pass_m: 2.7
   goto_tolerance_m: 0.2
-  # Also arrive once the belief's entropy is <= 2 bits (worth four equally likely 0.5 m
-  # cells: the source pinned to about 1 m^2), at the belief's maximum. Chosen from that
-  # reading, not from flights.
-  max_entropy_bits: 2.0
+  # The entropy arrival rule (arrive once the belief's entropy is <= this, at its maximum)
+  # is off: on training seeds 5000-5007 (plume-pilot campaign, this mission, strategy
+  # infotaxis, lockstep PX4) it declared arrival metres short of the source -- 2 bits: 1
+  # correct, 7 false; 1 bit: 3 correct, 5 false; off: 6 correct, 0 false, 2 missed. The
+  # fitted encounter model's plume is narrow (lambda = 0.013 m), so a few hits make the
+  # belief sharp far from the source.
+  max_entropy_bits: null
 plume_lost: {after_s: 50.0, action: wide_cast}
 max_mission_time_s: 400.0
 geofence: {radius_m: 40.0, max_altitude_m: 10.0, action: rtl}

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "missions" / "sitl" / "demo.yaml"
 
 
-def write_campaign(tmp_path: Path, grid: str, mission: str = "infotaxis.yaml") -> Path:
+def write_campaign(tmp_path: Path, grid: str, mission: str | Path = "infotaxis.yaml") -> Path:
     p = tmp_path / "c.yaml"
     p.write_text(
         f"name: test\nmission: {ROOT / 'missions' / mission}\nscenario: {SCENARIO}\ngrid:\n{grid}\n"
@@ -54,7 +54,10 @@ def test_a_strategy_cell_flies_that_navigator(tmp_path):
 
 
 def test_the_entropy_rule_stays_with_infotaxis_only(tmp_path):
-    c = load_campaign(write_campaign(tmp_path, "  strategy: [infotaxis, crossing_time]\n"))
+    text = (ROOT / "missions" / "infotaxis.yaml").read_text()
+    m = tmp_path / "entropy.yaml"
+    m.write_text(text.replace("max_entropy_bits: null", "max_entropy_bits: 2.0"))
+    c = load_campaign(write_campaign(tmp_path, "  strategy: [infotaxis, crossing_time]\n", m))
     info, cast = c.flight(0).mission, c.flight(1).mission
     assert info.arrival.max_entropy_bits == 2.0 == c.mission.arrival.max_entropy_bits
     assert cast.arrival.max_entropy_bits is None  # nothing to read without a belief
