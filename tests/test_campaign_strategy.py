@@ -92,3 +92,11 @@ def test_an_infotaxis_cell_flies_on_the_ideal_vehicle(tmp_path):
     # (the belief's maximum: no detection, no estimate, and the error would be nan).
     assert rec["closest_approach_m"] < 12.0
     assert math.isfinite(rec["estimate_error_m"])
+
+
+def test_the_bundled_strategies_campaign_loads():
+    from plume_pilot import resources
+
+    c = load_campaign(resources.resolve("missions/campaign/strategies.yaml"))
+    kinds = [f.mission.strategy.navigator.strategy for f in c.flights()[:2]]
+    assert kinds == [Strategy.CROSSING_TIME, Strategy.INFOTAXIS]
