@@ -46,10 +46,7 @@ class PlumeSearch:
         rng = np.random.default_rng(s.seed)
         self.navigator = make_navigator(s.navigator, rng.integers(0, 2**63, size=1, dtype=np.uint64))
         self.detector = OdourDetector(mission.sensor)
-        # Infotaxis: the source estimate is its belief's maximum, not the detections' edge.
-        infotaxis = isinstance(self.navigator, InfotaxisNavigator)
-        estimator = (lambda n, odour: belief_estimate(self.navigator, n, odour)) if infotaxis else None
-        self.arrival = ArrivalRule(mission.arrival, estimator)
+        self.arrival = ArrivalRule(mission.arrival, self._belief_estimate)
         self.plume_lost = PlumeLostRule(mission.plume_lost)
         self.t_first_detection_s: float | None = None
         self.t_last_detection_s: float | None = None
@@ -161,6 +158,13 @@ class PlumeSearch:
             out = self.navigator.step(*args)
         self.nav_phase = Phase(int(out.phase[0]))
         return float(out.velocity_m_s[0, 0]), float(out.velocity_m_s[0, 1])
+
+    def _belief_estimate(self, n_reentries: int, odour: float) -> SourceEstimate | None:
+        """Infotaxis: the source estimate is its belief's maximum (None: the arrival rule's
+        own, the detections' upwind edge)."""
+        if not isinstance(self.navigator, InfotaxisNavigator):
+            return None
+        return belief_estimate(self.navigator, n_reentries, odour)
 
     def _check_entropy(self, t_s: float) -> None:
         """Infotaxis with ``arrival.max_entropy_bits``: arrival once the belief's entropy is
