@@ -76,6 +76,10 @@ plume_lost:
   after_s: 30.0                  # no detection for this long after the first one
   action: wide_cast              # hold | land | rtl | wide_cast | sweep (search.sweep again, from here)
   wide_cast: {leg_s: 4.0, growth: 1.5, speed_m_s: 0.5, max_s: 60.0, then: rtl}
+  # The sweep action's bounds (null: none): back downwind this far upwind of the most upwind
+  # detection, back upwind this far downwind of the newest (missions/field.yaml: 4 and 10).
+  sweep_upwind_limit_m: null
+  sweep_downwind_limit_m: null
 max_mission_time_s: 300.0
 geofence:                        # cylinder around center_ned_m (null: the take-off point)
   radius_m: 50.0
