@@ -15,7 +15,6 @@ from plume_pilot.dataconf import load
 from sim.plume import reference_threshold
 from sim.sitl.anemometer import AnemometerPort
 from sim.sitl.autopilot import Autopilot
-from sim.sitl.link import key_from_passphrase
 from sim.sitl.runner import Runner
 from sim.sitl.scenario import Scenario
 
@@ -34,19 +33,6 @@ def world_threshold(scenario: Scenario) -> float:
     """The detection threshold of the scenario's world (the SITL's odour sensor reports
     concentrations of its plume): what a mission flown in it leaves to the world."""
     return reference_threshold(scenario.world.plume)
-
-
-def parse_signing_key(text: str) -> bytes:
-    """64 hex digits are the raw 32-byte key; anything else is a passphrase (SHA-256)."""
-    t = text.strip()
-    if len(t) == 64:
-        try:
-            return bytes.fromhex(t)
-        except ValueError:
-            pass
-    if not t:
-        raise ValueError("--signing-key: empty key")
-    return key_from_passphrase(t)
 
 
 def build_runner(

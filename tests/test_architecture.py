@@ -1,7 +1,8 @@
 """The house rules, checked on the source with ``ast``: ``sim`` never imports ``plume_pilot``;
-only ``plume_pilot.cli`` imports ``plume_pilot.cli`` or ``argparse``; no import cycles
-between modules (imports inside functions count); no module over 500 lines. The checker is
-tested on planted violations too, so a pass means something."""
+``plume_common`` (what both share) imports neither; only ``plume_pilot.cli`` imports
+``plume_pilot.cli`` or ``argparse``; no import cycles between modules (imports inside
+functions count); no module over 500 lines. The checker is tested on planted violations
+too, so a pass means something."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-PACKAGES = ("plume_pilot", "sim")
+PACKAGES = ("plume_pilot", "sim", "plume_common")
 MAX_LINES = 500
 
 
@@ -126,8 +127,9 @@ ENTRY_POINTS = {"plume_pilot.__main__"}
 
 
 def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
-    """``sim`` importing ``plume_pilot``; ``plume_pilot.cli`` or ``argparse`` imported
-    outside ``plume_pilot.cli``. One line per module and rule."""
+    """``sim`` importing ``plume_pilot``; ``plume_common`` importing either;
+    ``plume_pilot.cli`` or ``argparse`` imported outside ``plume_pilot.cli``. One line per
+    module and rule."""
     bad = set()
     for mod, path in module_files(root, packages).items():
         names = imported_names(mod, path)
@@ -135,6 +137,8 @@ def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[s
         tops = {n.split(".")[0] for n in names}
         if (mod == "sim" or mod.startswith("sim.")) and "plume_pilot" in tops:
             bad.add(f"{mod}: sim imports plume_pilot")
+        if (mod == "plume_common" or mod.startswith("plume_common.")) and tops & {"plume_pilot", "sim"}:
+            bad.add(f"{mod}: plume_common imports plume_pilot or sim")
         if (
             not in_cli
             and mod not in ENTRY_POINTS
@@ -203,6 +207,10 @@ def mini(tmp_path: Path) -> Path:
             "sim/__init__.py": "",
             "sim/world.py": "def f():\n    import plume_pilot.a\n",
             "sim/clean.py": "import numpy\nfrom sim import world\n",
+            "sim/shares.py": "from plume_common import keys\n",
+            "plume_common/__init__.py": "",
+            "plume_common/keys.py": "import hashlib\n",
+            "plume_common/leans.py": "def f():\n    from sim import world\n",
         },
     )
     return tmp_path
@@ -223,6 +231,7 @@ def test_checker_finds_a_two_module_cycle(tmp_path: Path) -> None:
 
 def test_checker_finds_layer_violations(mini: Path) -> None:
     assert layer_violations(mini) == [
+        "plume_common.leans: plume_common imports plume_pilot or sim",
         "plume_pilot.lib: imports plume_pilot.cli (only plume_pilot.cli may)",
         "plume_pilot.lib: uses argparse (command lines live in plume_pilot.cli)",
         "plume_pilot.other: imports plume_pilot.cli (only plume_pilot.cli may)",

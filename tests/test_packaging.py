@@ -19,12 +19,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+TOPS = ("plume_pilot", "sim", "plume_common")
 
 
 def source_packages() -> set[str]:
-    """Every directory with Python files under plume_pilot/ and sim/, as a dotted name."""
+    """Every directory with Python files under the top-level packages, as a dotted name."""
     out = set()
-    for top in ("plume_pilot", "sim"):
+    for top in TOPS:
         for f in (REPO / top).rglob("*.py"):
             if "__pycache__" not in f.parts:
                 out.add(".".join(f.parent.relative_to(REPO).parts))
@@ -43,7 +44,7 @@ def test_mavsdk_is_a_test_dependency_only() -> None:
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     assert not any(d.startswith("mavsdk") for d in project["dependencies"])
     assert any(d.startswith("mavsdk") for d in project["optional-dependencies"]["test"])
-    for top in ("plume_pilot", "sim"):
+    for top in TOPS:
         for f in (REPO / top).rglob("*.py"):
             assert "mavsdk" not in f.read_text(), f
 
@@ -56,7 +57,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     src.mkdir()
     for name in ("pyproject.toml", "README.md", "LICENSE"):
         shutil.copy(REPO / name, src / name)
-    for name in ("plume_pilot", "sim", "missions"):
+    for name in (*TOPS, "missions"):
         shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
     wheels = tmp / "wheels"
     subprocess.run(

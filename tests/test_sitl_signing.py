@@ -7,7 +7,8 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_util import UdpClient, read_truth
 
-from sim.sitl.link import Codec, Packer, key_from_passphrase
+from plume_common.signing import key_from_passphrase
+from sim.sitl.link import Codec, Packer
 
 KEY = key_from_passphrase("plume-pilot test key")
 OTHER = key_from_passphrase("not the key")

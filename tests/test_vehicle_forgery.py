@@ -20,9 +20,9 @@ from test_vehicle_mavlink import MiniAutopilot, wait_for
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as ml  # noqa: E402
 
+from plume_common.signing import key_from_passphrase  # noqa: E402
 from plume_pilot.vehicle.base import Mode  # noqa: E402
 from plume_pilot.vehicle.mavlink import ManualClock, MavlinkVehicle, VehicleClock, decode  # noqa: E402
-from sim.sitl.link import key_from_passphrase  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PASSPHRASE = "plume-pilot test key"

@@ -132,8 +132,9 @@ def _write_port_file(path: str, port: int) -> None:
 
 
 def run_sitl(args: argparse.Namespace) -> int:
+    from plume_common.signing import parse_signing_key
     from plume_pilot.dataconf import ConfigError
-    from plume_pilot.sitl import build_runner, load_scenario, parse_signing_key
+    from plume_pilot.sitl import build_runner, load_scenario
     from plume_pilot.vehicle.mavlink import normalize_url
     from sim.sitl.link import LinkError
     from sim.sitl.runner import TruthWriter
@@ -159,7 +160,7 @@ def run_sitl(args: argparse.Namespace) -> int:
         try:
             key = parse_signing_key(args.signing_key)
         except ValueError as e:
-            return _error(str(e))
+            return _error(f"--signing-key: {e}")
     try:
         # One parser of connection strings for every face: MAVSDK's udpout://HOST:PORT
         # becomes udpout:HOST:PORT before the sim sees it.

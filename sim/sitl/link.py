@@ -9,13 +9,14 @@ dropped and counted (``rejected_signature``). Outgoing frames are signed.
 from __future__ import annotations
 
 import errno
-import hashlib
 import re
 import socket
 import time
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from plume_common.signing import signing_timestamp, verify_signature
 
 # Send errors that can clear by themselves (buffer full, an ICMP echo of an earlier send);
 # any other error means the link cannot carry traffic.
@@ -34,43 +35,12 @@ class LinkError(RuntimeError):
         super().__init__(f"{url}: {what}: {err.strerror or err} (errno {err.errno})")
 
 
-# MAVLink signing timestamps: units of 10 us since 2015-01-01 00:00 UTC.
-_SIGNING_EPOCH_S = 1420070400
-
-
-def signing_timestamp_now() -> int:
-    """Initial outgoing signing timestamp (the protocol ties it to real time)."""
-    return int((time.time() - _SIGNING_EPOCH_S) * 100_000)
-
-
-def key_from_passphrase(passphrase: str) -> bytes:
-    """32-byte signing key = SHA-256 of the passphrase (as MAVProxy's ``signing setup``)."""
-    return hashlib.sha256(passphrase.encode()).digest()
-
-
 class _Parser(mavlink.MAVLink):
-    """pymavlink's parser, robust, with a signature check that verifies before it trusts
-    the timestamp (pymavlink records a forged timestamp before checking the hash, which
-    would let one forged frame lock out the real sender)."""
+    """pymavlink's parser, robust, with the signature check that verifies the hash before
+    it trusts the timestamp (plume_common.signing)."""
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
-        key = self.signing.secret_key
-        h = hashlib.new("sha256")
-        h.update(key)
-        h.update(msgbuf[:-6])
-        if h.digest()[:6] != bytes(msgbuf[-6:]):
-            return False
-        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        stream_key = (msgbuf[-13], srcSystem, srcComponent)
-        last = self.signing.stream_timestamps.get(stream_key)
-        if last is not None and timestamp <= last:
-            return False  # replay
-        if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
-            return False  # new stream far in the past
-        self.signing.stream_timestamps[stream_key] = timestamp
-        self.signing.timestamp = max(self.signing.timestamp, timestamp)
-        return True
+        return verify_signature(self, msgbuf, srcSystem, srcComponent)
 
 
 class Codec:
@@ -81,7 +51,7 @@ class Codec:
         self.parser.robust_parsing = True
         if signing_key is not None:
             self.parser.signing.secret_key = signing_key
-            self.parser.signing.timestamp = signing_timestamp_now()
+            self.parser.signing.timestamp = signing_timestamp(time.time())
         self.counters = {"frames": 0, "bad_frames": 0, "rejected_signature": 0, "unknown_msgid": 0}
         # Per sender (system, component): valid frames and the frames its sequence numbers
         # say never arrived (MAVLink's seq is there to measure loss). Bounded: a flood of
@@ -159,7 +129,7 @@ class Packer:
             self.mav.signing.secret_key = signing_key
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = signing_timestamp_now()
+            self.mav.signing.timestamp = signing_timestamp(time.time())
         self.count = 0
 
     def pack(self, msg) -> bytes:

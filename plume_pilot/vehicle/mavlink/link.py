@@ -8,7 +8,6 @@ the raw frame) that pymavlink / MAVProxy / mavlogdump read.
 from __future__ import annotations
 
 import functools
-import hashlib
 import logging
 import os
 import re
@@ -24,6 +23,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from plume_common.signing import signing_timestamp, verify_signature  # noqa: E402
 from plume_pilot.vehicle.base import ConnectTimeout  # noqa: E402
 from plume_pilot.vehicle.mavlink.clock import HostClock  # noqa: E402
 
@@ -179,7 +179,8 @@ class Link:
                 initial_timestamp=signing_timestamp(self.host.time()),
                 link_id=0,
             )
-            check = functools.partial(_check_signature, timestamp_lock=self.tx)
+            # our outgoing timestamp is advanced by sends on other threads: the write lock
+            check = functools.partial(verify_signature, timestamp_lock=self.tx)
             self.conn.mav.check_signature = types.MethodType(check, self.conn.mav)
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
         if self._tlog_path is not None:
@@ -342,41 +343,6 @@ class Tlog:
                 f.close()  # the buffered data cannot be written either; frees the descriptor
             except (OSError, ValueError):
                 pass
-
-
-# MAVLink signing timestamps: units of 10 us since 2015-01-01 00:00 UTC.
-_SIGNING_EPOCH_S = 1420070400
-
-
-def signing_timestamp(unix_s: float) -> int:
-    """The signing timestamp for UNIX time ``unix_s`` (the initial outgoing one)."""
-    return int((max(unix_s, _SIGNING_EPOCH_S) - _SIGNING_EPOCH_S) * 100_000)
-
-
-def _check_signature(
-    self, msgbuf: bytearray, srcSystem: int, srcComponent: int, *, timestamp_lock: threading.Lock
-) -> bool:
-    """pymavlink's check, but the hash is verified before the timestamp is trusted:
-    pymavlink records a frame's timestamp first, so one forged frame with a far-future
-    timestamp would make every real frame after it look like a replay. ``timestamp_lock``
-    is the write lock: our outgoing timestamp is advanced by sends on other threads."""
-    h = hashlib.new("sha256")
-    h.update(self.signing.secret_key)
-    h.update(msgbuf[:-6])
-    if h.digest()[:6] != bytes(msgbuf[-6:]):
-        return False
-    tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-    timestamp = tlow + (thigh << 32)
-    stream_key = (msgbuf[-13], srcSystem, srcComponent)
-    last = self.signing.stream_timestamps.get(stream_key)
-    if last is not None and timestamp <= last:
-        return False  # replay
-    if last is None and timestamp + 6000 * 1000 < self.signing.timestamp:
-        return False  # a new stream more than a minute in the past
-    self.signing.stream_timestamps[stream_key] = timestamp
-    with timestamp_lock:
-        self.signing.timestamp = max(self.signing.timestamp, timestamp)
-    return True
 
 
 def _reset_parser(mav) -> None:
