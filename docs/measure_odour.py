@@ -18,10 +18,10 @@ import sys
 
 import numpy as np
 
+from plume_common.sensor_presets import ODOUR_PRESETS
 from plume_pilot.detector import DetectorParams, OdourDetector
 from plume_pilot.sitl import load_scenario
 from sim.plume import PuffField, reference_threshold
-from sim.sensor_presets import ODOUR_PRESETS
 from sim.sitl.sensor import OdourResponse
 from sim.wind import WindField
 

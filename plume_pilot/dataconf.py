@@ -173,7 +173,7 @@ def from_dict(cls: type[T], data: dict, source: str = "", prefix: str = "") -> T
     except ConfigError:
         raise
     except (ValueError, TypeError) as e:
-        # Domain validation names its parameter (sim.errors.ParameterError, or a message
+        # Domain validation names its parameter (plume_common.errors.ParameterError, or a message
         # starting with the field name); point at the key in the file.
         param = getattr(e, "parameter", None)
         reason = getattr(e, "reason", None) or str(e)

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from plume_common.sensor_presets import odour_preset
 from plume_pilot.dataconf import check_int, check_positive
-from sim.sensor_presets import odour_preset
 
 # Longest sensor time constant accepted, s (as the SITL's).
 _MAX_TAU_S = 60.0
@@ -40,7 +40,7 @@ class DetectorParams:
 
     A sensor that rises and decays with different time constants (a MOX sensor recovers
     several times slower than it responds) is described by ``rise_s`` and ``decay_s``, or
-    by ``preset`` (``ideal``, ``pid``, ``mox``: ``sim.sensor_presets.ODOUR_PRESETS``; explicit
+    by ``preset`` (``ideal``, ``pid``, ``mox``: ``plume_common.sensor_presets.ODOUR_PRESETS``; explicit
     rise_s/decay_s override it), instead of ``lag_s``. Its readings are compensated on the
     rising edge only: c_hat = y + rise_s * s while the slope s > 0, else y, where s is the
     slope over the last ``slope_window_s`` (why: ``OdourDetector._compensate_rising`` and

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.plume import PlumeParams
 from sim.wind import WindParams
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.stats import PlumeField
 
 

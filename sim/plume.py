@@ -86,8 +86,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from plume_common.errors import ParameterError
 from sim import kernels, retire
-from sim.errors import ParameterError
 from sim.wind import FluctuationModel, PointWind, WindField
 
 _NORM = (2 * math.pi) ** 1.5

@@ -24,8 +24,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from plume_common.errors import ParameterError
 from sim import kernels
-from sim.errors import ParameterError
 
 # The fast measurement (a puff field with the compiled kernel): stations whose approximate
 # mean lies within this relative band of the threshold are decided by the exact sum; the

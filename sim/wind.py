@@ -48,8 +48,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from plume_common.errors import ParameterError
 from sim import kernels
-from sim.errors import ParameterError
 
 # Tolerance on time comparisons (t accumulated as k * dt).
 _EPS_S = 1e-9

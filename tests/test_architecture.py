@@ -1,8 +1,8 @@
 """The house rules, checked on the source with ``ast``: ``sim`` never imports ``plume_pilot``;
-``plume_common`` (what both share) imports neither; only ``plume_pilot.cli`` imports
-``plume_pilot.cli`` or ``argparse``; no import cycles between modules (imports inside
-functions count); no module over 500 lines. The checker is tested on planted violations
-too, so a pass means something."""
+``plume_common`` (what both share) imports neither; the fly command reaches no ``sim``
+module; only ``plume_pilot.cli`` imports ``plume_pilot.cli`` or ``argparse``; no import
+cycles between modules (imports inside functions count); no module over 500 lines. The
+checker is tested on planted violations too, so a pass means something."""
 
 from __future__ import annotations
 
@@ -150,6 +150,28 @@ def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[s
     return sorted(bad)
 
 
+def reachable(graph: dict[str, set[str]], start: str) -> set[str]:
+    """Every module importing ``start`` runs, directly or through others."""
+    seen: set[str] = set()
+    todo = [start]
+    while todo:
+        for dep in graph.get(todo.pop(), ()):
+            if dep not in seen:
+                seen.add(dep)
+                todo.append(dep)
+    return seen
+
+
+# A real flight: the fly command and all it imports never load the simulated world.
+FLIGHT_ENTRY = "plume_pilot.cli.fly"
+
+
+def sim_in_flight(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
+    return sorted(
+        m for m in reachable(import_graph(root, packages), FLIGHT_ENTRY) if m.split(".")[0] == "sim"
+    )
+
+
 def oversized(root: Path, packages: tuple[str, ...] = PACKAGES, limit: int = MAX_LINES) -> list[str]:
     out = []
     for path in module_files(root, packages).values():
@@ -170,6 +192,14 @@ def test_no_import_cycles() -> None:
 
 def test_no_module_over_500_lines() -> None:
     assert oversized(REPO) == []
+
+
+def test_a_flight_never_imports_sim() -> None:
+    assert sim_in_flight(REPO) == []
+    # Not an empty reach: the flight, the mission, the vehicle and the shared signing are in it.
+    flight = reachable(import_graph(REPO), FLIGHT_ENTRY)
+    assert {"plume_pilot.flight", "plume_pilot.mission", "plume_pilot.vehicle.mavlink.link"} <= flight
+    assert "plume_common.signing" in flight
 
 
 def test_the_checker_sees_the_project() -> None:
@@ -260,3 +290,22 @@ def test_checker_package_init_and_its_submodules(tmp_path: Path) -> None:
     # ...but one taking a name the package's __init__ defines is.
     (tmp_path / "sim" / "pkg" / "c.py").write_text("from sim.pkg import NAME\n")
     assert find_cycles(import_graph(tmp_path)) == [["sim.pkg", "sim.pkg.a", "sim.pkg.b", "sim.pkg.c"]]
+
+
+def test_checker_follows_a_flight_through_a_function_level_import(tmp_path: Path) -> None:
+    _write(
+        tmp_path,
+        {
+            "plume_pilot/__init__.py": "",
+            "plume_pilot/cli/__init__.py": "",
+            "plume_pilot/cli/fly.py": "def run():\n    from plume_pilot import flight\n",
+            "plume_pilot/flight.py": "import plume_pilot.keys\n",
+            "plume_pilot/keys.py": "from sim.sitl import link\n",
+            "sim/__init__.py": "",
+            "sim/sitl/__init__.py": "",
+            "sim/sitl/link.py": "",
+        },
+    )
+    assert sim_in_flight(tmp_path) == ["sim", "sim.sitl", "sim.sitl.link"]
+    (tmp_path / "plume_pilot" / "keys.py").write_text("import hashlib\n")
+    assert sim_in_flight(tmp_path) == []

@@ -239,3 +239,24 @@ def test_the_status_line_names_a_sigterm(tmp_path: Path, capsys: pytest.CaptureF
     cap = capsys.readouterr()
     (end,) = [ln for ln in (cap.out + cap.err).splitlines() if "END interrupted" in ln]
     assert "SIGTERM" in end and "Ctrl-C" not in end
+
+
+# A flight up to its connect timeout, signed and with a mission loaded, in a fresh
+# interpreter: what the fly command loads, function-level imports included.
+_FLY_LOADS = """
+import json, sys
+from plume_pilot.cli import main
+rc = main(["fly", "--connect", "udpin:127.0.0.1:0", "--timeout", "0.2", "--signing-key", "k",
+           "--log", sys.argv[1], "--quiet"])
+print(json.dumps({"rc": rc, "sim": sorted(m for m in sys.modules if m == "sim" or m.startswith("sim."))}))
+"""
+
+
+def test_a_flight_never_loads_the_simulator(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", _FLY_LOADS, str(tmp_path)], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    rec = json.loads(out.stdout.splitlines()[-1])
+    assert rec["rc"] == 3  # no heartbeat: it got as far as connecting
+    assert rec["sim"] == []

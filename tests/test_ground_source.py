@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plume_common.errors import ParameterError
 from plume_pilot.campaign import load_campaign
 from plume_pilot.dataconf import ConfigError
 from plume_pilot.experiment.spec import load_spec
 from sim import kernels
 from sim.config import WorldConfig
-from sim.errors import ParameterError
 from sim.plume import PlumeParams, PuffField, reference_concentration
 from sim.sitl.scenario import Scenario
 from sim.wind import WindField, WindParams

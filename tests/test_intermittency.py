@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.intermittency import episode_lengths, measure_axis_intermittency
 
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.plume import (
     PlumeParams,
     PuffField,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from sitl_util import Harness, scenario
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.sitl import SensorParams
 from sim.sitl.sensor import OdourResponse
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.plume import PlumeParams, PuffField, reference_threshold
 from sim.stats import isoline_extent, measure_virtual_plume
 from sim.wind import WindField, WindParams

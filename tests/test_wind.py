@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.wind import PointWind, WindField, WindParams
 
 

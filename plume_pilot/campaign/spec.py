@@ -17,13 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from plume_common.sensor_presets import ODOUR_PRESETS
 from plume_pilot import dataconf, resources
 from plume_pilot.dataconf import ConfigError, check_int, check_positive
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, fill_threshold, load_mission
 from plume_pilot.navigation import CastVariant
 from plume_pilot.sitl import load_scenario, world_threshold
-from sim.sensor_presets import ODOUR_PRESETS
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
 from sim.sitl.world import PlumeFrame
 

@@ -9,11 +9,11 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plume_common.errors import ParameterError
 from plume_pilot import dataconf
 from plume_pilot.dataconf import ConfigError, check_finite, check_int, check_positive, check_range
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
-from sim.errors import ParameterError
 
 
 class Action(enum.Enum):

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from plume_common.errors import ParameterError
+from plume_common.sensor_presets import odour_preset
 from sim.config import WorldConfig
-from sim.errors import ParameterError
-from sim.sensor_presets import odour_preset
 
 # Longest odour time constant accepted, s (MOX recovery: up to tens of seconds).
 _MAX_ODOUR_TAU_S = 60.0
@@ -197,7 +197,7 @@ class SensorParams:
     constant is ``odour_rise_s`` while the concentration exceeds the output and
     ``odour_decay_s`` while it is below, and additive Gaussian noise of standard deviation
     ``odour_noise`` in the reading's units, readings clipped at 0. ``odour_preset`` (ideal,
-    pid, mox: ``sim.sensor_presets.ODOUR_PRESETS``) gives all three; each explicit key
+    pid, mox: ``plume_common.sensor_presets.ODOUR_PRESETS``) gives all three; each explicit key
     overrides the preset's. ``odour_lag_s`` is the symmetric sensor (rise = decay = lag) and
     cannot be given with rise or decay. The defaults (preset ideal) report the plume's
     concentration exactly."""

@@ -16,7 +16,7 @@ Two effects, both off by default (the reading is then the concentration itself, 
 * additive Gaussian noise of standard deviation ``noise`` (the reading's units) on every
   reading, from the sensor's own seeded generator; readings are clipped at 0.
 
-:data:`sim.sensor_presets.ODOUR_PRESETS` are the sensors a scenario
+:data:`plume_common.sensor_presets.ODOUR_PRESETS` are the sensors a scenario
 (``sensors.odour_preset``) and a mission (``sensor.preset``) can name. The reading rate is
 ``sensors.odour_rate_hz`` (the telemetry schedule's).
 """
@@ -28,7 +28,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from sim.sensor_presets import ODOUR_PRESETS, T90_PER_TAU, OdourPreset, odour_preset
+from plume_common.sensor_presets import ODOUR_PRESETS, T90_PER_TAU, OdourPreset, odour_preset
 
 __all__ = ["ODOUR_PRESETS", "T90_PER_TAU", "OdourPreset", "OdourResponse", "odour_preset"]
 

@@ -1,4 +1,5 @@
-"""Errors raised by the simulated world."""
+"""The error a parameter out of its valid range raises, in the world's configuration (``sim``)
+and the pilot's mission alike, so the loaders can name the key."""
 
 
 class ParameterError(ValueError):
