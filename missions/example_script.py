@@ -26,8 +26,8 @@ import sys
 import threading
 from pathlib import Path
 
-from plume_pilot import resources
-from plume_pilot.dataconf import ConfigError
+from plume_common import resources
+from plume_common.dataconf import ConfigError
 from plume_pilot.flight import TLOG_NAME, StopRequest, default_log_dir, fly_mission
 from plume_pilot.mission import (
     MissionEnd,

@@ -17,7 +17,7 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from plume_pilot import dataconf, resources
+from plume_common import dataconf, resources
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold

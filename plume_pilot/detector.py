@@ -13,8 +13,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from plume_common.dataconf import check_int, check_positive
 from plume_common.sensor_presets import odour_preset
-from plume_pilot.dataconf import check_int, check_positive
 
 # Longest sensor time constant accepted, s (as the SITL's).
 _MAX_TAU_S = 60.0

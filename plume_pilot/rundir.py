@@ -18,7 +18,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from plume_pilot.dataconf import ConfigError
+from plume_common.dataconf import ConfigError
 
 MANIFEST = "manifest.json"
 

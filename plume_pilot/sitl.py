@@ -1,74 +1,9 @@
-"""The bundled SITL autopilot (sim.sitl) set up from a scenario file: the library under
-``plume-pilot sitl``.
-
-Loads the scenario YAML strictly (``plume_pilot.dataconf``) into ``sim.sitl.Scenario`` and
-builds the ``Autopilot`` core on ``sim.sitl.runner.Runner`` (MAVLink 2 over UDP).
-"""
+"""The bundled SITL as the pilot's faces set it up (the demo, the campaign, the benches, the
+test harness): the scenario loaded from a file, the world's detection threshold and the
+runner, from the SITL's own library ``sim.sitl.launch``."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from sim.sitl.launch import build_runner, load_scenario, world_threshold
 
-from plume_pilot import resources
-from plume_pilot.dataconf import load
-from sim.plume import reference_threshold
-from sim.sitl.anemometer import AnemometerPort
-from sim.sitl.autopilot import Autopilot
-from sim.sitl.runner import Runner
-from sim.sitl.scenario import Scenario
-
-
-def load_scenario(path: str | Path | None) -> Scenario:
-    """The scenario at ``path`` (or the bundled default, or built-in defaults)."""
-    if path is None:
-        default = resources.default_scenario()
-        if default.exists():
-            return load(Scenario, default)
-        return Scenario()
-    return load(Scenario, path)
-
-
-def world_threshold(scenario: Scenario) -> float:
-    """The detection threshold of the scenario's world (the SITL's odour sensor reports
-    concentrations of its plume): what a mission flown in it leaves to the world."""
-    return reference_threshold(scenario.world.plume)
-
-
-def build_runner(
-    scenario: Scenario,
-    autopilot: str,
-    urls: Sequence[str],
-    *,
-    speed: float = 1.0,
-    lockstep: bool = False,
-    lead_ms: int = 100,
-    idle_s: float = 1.0,
-    duration_s: float | None = None,
-    seed: int = 0,
-    truth_sink: Callable[[dict], None] | None = None,
-    signing_key: bytes | None = None,
-    anemometer: tuple[str, int] | None = None,
-) -> Runner:
-    """The SITL ready to run (``runner.run()`` returns the final truth record; stop it with
-    ``runner.request_stop``, close it with ``runner.close``). ``anemometer`` (host, port):
-    serve the onboard anemometer there (sim.sitl.anemometer). Raises ValueError or OSError
-    for an endpoint it cannot use."""
-    ap = Autopilot(scenario, autopilot, seed=seed, truth_sink=truth_sink, lockstep_timesync=lockstep)
-    companions = [AnemometerPort(ap, *anemometer)] if anemometer is not None else []
-    try:
-        return Runner(
-            ap,
-            list(urls),
-            speed=speed,
-            lockstep=lockstep,
-            duration_s=duration_s,
-            signing_key=signing_key,
-            lead_ms=lead_ms,
-            idle_s=idle_s,
-            companions=companions,
-        )
-    except BaseException:
-        for c in companions:  # the Runner closes them itself once it holds them
-            c.close()
-        raise
+__all__ = ["build_runner", "load_scenario", "world_threshold"]

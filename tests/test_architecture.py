@@ -1,8 +1,9 @@
-"""The house rules, checked on the source with ``ast``: ``sim`` never imports ``plume_pilot``;
-``plume_common`` (what both share) imports neither; the fly command reaches no ``sim``
-module; only ``plume_pilot.cli`` imports ``plume_pilot.cli`` or ``argparse``; no import
-cycles between modules (imports inside functions count); no module over 500 lines. The
-checker is tested on planted violations too, so a pass means something."""
+"""The house rules, checked on the source with ``ast``: ``sim`` never imports ``plume_pilot``,
+nor names it in a string to run; ``plume_common`` (what both share) imports neither; the
+fly command reaches no ``sim`` module; only ``plume_pilot.cli`` imports ``plume_pilot.cli``;
+``argparse`` only in the command lines (the pilot's, the SITL's own, their shared help
+layout); no import cycles between modules (imports inside functions count); no module over
+500 lines. The checker is tested on planted violations too, so a pass means something."""
 
 from __future__ import annotations
 
@@ -124,16 +125,20 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 # The program's entry point (``python -m plume_pilot``) is the command line's one importer.
 ENTRY_POINTS = {"plume_pilot.__main__"}
+# Where command lines (argparse) live: the pilot's, the SITL's own (``python -m sim.sitl``)
+# and the help layout both share.
+CLI_HOMES = ("plume_pilot.cli", "sim.sitl.cli", "plume_common.cli")
 
 
 def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
     """``sim`` importing ``plume_pilot``; ``plume_common`` importing either;
-    ``plume_pilot.cli`` or ``argparse`` imported outside ``plume_pilot.cli``. One line per
-    module and rule."""
+    ``plume_pilot.cli`` imported outside ``plume_pilot.cli``; ``argparse`` outside the
+    command lines (``CLI_HOMES``). One line per module and rule."""
     bad = set()
     for mod, path in module_files(root, packages).items():
         names = imported_names(mod, path)
         in_cli = mod == "plume_pilot.cli" or mod.startswith("plume_pilot.cli.")
+        in_a_cli = any(mod == h or mod.startswith(h + ".") for h in CLI_HOMES)
         tops = {n.split(".")[0] for n in names}
         if (mod == "sim" or mod.startswith("sim.")) and "plume_pilot" in tops:
             bad.add(f"{mod}: sim imports plume_pilot")
@@ -145,8 +150,8 @@ def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[s
             and any(n == "plume_pilot.cli" or n.startswith("plume_pilot.cli.") for n in names)
         ):
             bad.add(f"{mod}: imports plume_pilot.cli (only plume_pilot.cli may)")
-        if not in_cli and "argparse" in tops:
-            bad.add(f"{mod}: uses argparse (command lines live in plume_pilot.cli)")
+        if not in_a_cli and "argparse" in tops:
+            bad.add(f"{mod}: uses argparse (command lines live in {', '.join(CLI_HOMES)})")
     return sorted(bad)
 
 
@@ -170,6 +175,29 @@ def sim_in_flight(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]
     return sorted(
         m for m in reachable(import_graph(root, packages), FLIGHT_ENTRY) if m.split(".")[0] == "sim"
     )
+
+
+def sim_starting_the_pilot(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
+    """``sim`` modules with a string (not a docstring) that names ``plume_pilot``: a command
+    line or code to run, which would make the world start the pilot at run time, out of
+    sight of the import rules."""
+    out = []
+    for mod, path in module_files(root, packages).items():
+        if mod.split(".")[0] != "sim":
+            continue
+        tree = ast.parse(path.read_text(), filename=str(path))
+        docs = {
+            id(n.body[0].value)
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Module | ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef)
+            and n.body
+            and isinstance(n.body[0], ast.Expr)
+        }
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs:
+                if "plume_pilot" in n.value:
+                    out.append(f"{mod}:{n.lineno}: names plume_pilot")
+    return out
 
 
 def oversized(root: Path, packages: tuple[str, ...] = PACKAGES, limit: int = MAX_LINES) -> list[str]:
@@ -200,6 +228,10 @@ def test_a_flight_never_imports_sim() -> None:
     flight = reachable(import_graph(REPO), FLIGHT_ENTRY)
     assert {"plume_pilot.flight", "plume_pilot.mission", "plume_pilot.vehicle.mavlink.link"} <= flight
     assert "plume_common.signing" in flight
+
+
+def test_sim_never_starts_the_pilot() -> None:
+    assert sim_starting_the_pilot(REPO) == []
 
 
 def test_the_checker_sees_the_project() -> None:
@@ -237,6 +269,9 @@ def mini(tmp_path: Path) -> Path:
             "sim/__init__.py": "",
             "sim/world.py": "def f():\n    import plume_pilot.a\n",
             "sim/clean.py": "import numpy\nfrom sim import world\n",
+            "sim/sitl/__init__.py": "",
+            "sim/sitl/cli.py": "import argparse\n",
+            "sim/sitl/other.py": "import argparse\n",
             "sim/shares.py": "from plume_common import keys\n",
             "plume_common/__init__.py": "",
             "plume_common/keys.py": "import hashlib\n",
@@ -260,11 +295,13 @@ def test_checker_finds_a_two_module_cycle(tmp_path: Path) -> None:
 
 
 def test_checker_finds_layer_violations(mini: Path) -> None:
+    HOMES = "plume_pilot.cli, sim.sitl.cli, plume_common.cli"
     assert layer_violations(mini) == [
         "plume_common.leans: plume_common imports plume_pilot or sim",
         "plume_pilot.lib: imports plume_pilot.cli (only plume_pilot.cli may)",
-        "plume_pilot.lib: uses argparse (command lines live in plume_pilot.cli)",
+        f"plume_pilot.lib: uses argparse (command lines live in {HOMES})",
         "plume_pilot.other: imports plume_pilot.cli (only plume_pilot.cli may)",
+        f"sim.sitl.other: uses argparse (command lines live in {HOMES})",
         "sim.world: sim imports plume_pilot",
     ]
 
@@ -309,3 +346,15 @@ def test_checker_follows_a_flight_through_a_function_level_import(tmp_path: Path
     assert sim_in_flight(tmp_path) == ["sim", "sim.sitl", "sim.sitl.link"]
     (tmp_path / "plume_pilot" / "keys.py").write_text("import hashlib\n")
     assert sim_in_flight(tmp_path) == []
+
+
+def test_checker_finds_sim_starting_the_pilot(tmp_path: Path) -> None:
+    _write(
+        tmp_path,
+        {
+            "sim/__init__.py": '"""Never imports plume_pilot."""\n',
+            "sim/run.py": 'def f():\n    """plume_pilot is fine in a docstring."""\n'
+            '    return ["python", "-m", "plume_pilot.cli", "sitl"]\n',
+        },
+    )
+    assert sim_starting_the_pilot(tmp_path) == ["sim.run:3: names plume_pilot"]

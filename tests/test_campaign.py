@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plume_common.dataconf import ConfigError
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.flights import (
     IdealVehicle,
@@ -27,7 +28,6 @@ from plume_pilot.campaign.flights import (
 from plume_pilot.campaign.runner import run_campaign
 from plume_pilot.campaign.spec import scenario_yaml
 from plume_pilot.cli import main
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.navigation import NavigatorParams
 from plume_pilot.sitl import load_scenario
 from sim.sitl.autopilot import Autopilot
@@ -312,7 +312,7 @@ def test_resume_flies_only_the_missing_flights(tmp_path):
 @pytest.mark.parametrize("name", ["demo", "demo_seeds", "sensor_lag", "wind_sources", "field"])
 def test_bundled_campaign_files_load(name: str) -> None:
     """Every campaign file the README runs loads, and its mission and scenario resolve."""
-    from plume_pilot import resources
+    from plume_common import resources
 
     c = load_campaign(resources.resolve(f"missions/campaign/{name}.yaml"))
     assert c.n_flights >= 1 and c.mission_path.exists() and c.scenario_path.exists()

@@ -13,8 +13,11 @@ from plume_pilot.cli import build_parser, main
 
 
 def _faces() -> dict[str, argparse.ArgumentParser]:
+    """Every face's parser; the sitl face hands its arguments to the SITL's own."""
+    from sim.sitl.cli import build_parser as sitl_parser
+
     (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
-    return dict(sub.choices)
+    return {**sub.choices, "sitl": sitl_parser("plume-pilot sitl")}
 
 
 def test_bare_command_prints_help_and_exits_0(capsys: pytest.CaptureFixture) -> None:
@@ -31,6 +34,16 @@ def test_python_dash_m_runs_the_command() -> None:
             [sys.executable, "-m", mod, "sitl", "--help"], capture_output=True, text=True, timeout=60
         )
         assert p.returncode == 0 and p.stdout.startswith("usage: plume-pilot sitl"), p.stderr
+
+
+def test_the_sitl_face_is_the_sitls_own_command_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sim.sitl.cli import build_parser as sitl_parser
+
+    monkeypatch.setenv("COLUMNS", "100")  # one help width in here and in the children
+    for cmd, prog in (["sim.sitl"], "python -m sim.sitl"), (["plume_pilot", "sitl"], "plume-pilot sitl"):
+        p = subprocess.run([sys.executable, "-m", *cmd, "--help"], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 0, p.stderr
+        assert p.stdout == sitl_parser(prog).format_help()
 
 
 @pytest.mark.parametrize("face", ["fly", "sitl", "demo", "experiment", "bench"])

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from plume_common import resources
 from plume_common.signing import parse_signing_key
-from plume_pilot import resources
 from plume_pilot.cli import main
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
 from plume_pilot.flight import StopRequest, fly_mission
@@ -222,7 +222,7 @@ def test_a_mission_the_runner_refuses_is_bad_input(
     monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
     import plume_pilot.flight as flight
-    from plume_pilot.dataconf import ConfigError
+    from plume_common.dataconf import ConfigError
 
     def refuse(*_a: object, **_kw: object) -> None:
         raise ConfigError("not set", key="sensor.threshold")

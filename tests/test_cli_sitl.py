@@ -1,5 +1,6 @@
-"""``plume-pilot sitl`` on the command line: connection strings go through the same parser
-as ``plume-pilot fly`` (plume_pilot.vehicle.mavlink.normalize_url)."""
+"""``plume-pilot sitl`` on the command line (the SITL's own, ``python -m sim.sitl``):
+connection strings go through the same parser as ``plume-pilot fly``
+(plume_common.connection.normalize_url); the SITL's command line runs without the pilot."""
 
 from __future__ import annotations
 
@@ -81,7 +82,7 @@ def test_a_link_that_fails_mid_run_exits_3_and_keeps_the_truth(
 ) -> None:
     import errno
 
-    import plume_pilot.sitl
+    import sim.sitl.launch
     from sim.sitl.link import LinkError
 
     class Failing:
@@ -94,10 +95,26 @@ def test_a_link_that_fails_mid_run_exits_3_and_keeps_the_truth(
 
         def close(self) -> None: ...
 
-    monkeypatch.setattr(plume_pilot.sitl, "build_runner", lambda *a, **k: Failing())
+    monkeypatch.setattr(sim.sitl.launch, "build_runner", lambda *a, **k: Failing())
     truth = tmp_path / "truth.jsonl"
     assert main(["sitl", "--mavlink", "udpout:127.0.0.1:9", "--truth", str(truth)]) == 3
     err = capsys.readouterr().err
     assert "udpout:127.0.0.1:9" in err and "Network is unreachable" in err and "Traceback" not in err
     records = [json.loads(line) for line in truth.read_text().splitlines()]
     assert records[-1]["type"] == "final" and records[-1]["link"]["tx_errors"] == 1
+
+
+_SITL_LOADS = """
+import json, sys
+from sim.sitl.cli import main
+rc = main(["--speed", "50", "--duration", "0.5", "--mavlink", "udpin:127.0.0.1:0", "--signing-key", "k",
+           "--anemometer", "udp:127.0.0.1:9"])
+print(json.dumps({"rc": rc, "pilot": sorted(m for m in sys.modules if m.split(".")[0] == "plume_pilot")}))
+"""
+
+
+def test_the_sitl_runs_without_loading_the_pilot() -> None:
+    p = subprocess.run([sys.executable, "-c", _SITL_LOADS], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    rec = json.loads(p.stdout.splitlines()[-1])
+    assert rec == {"rc": 0, "pilot": []}, p.stderr

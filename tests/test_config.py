@@ -2,7 +2,7 @@
 
 import pytest
 
-from plume_pilot.dataconf import ConfigError, from_dict, load
+from plume_common.dataconf import ConfigError, from_dict, load
 from sim.config import WorldConfig
 
 
@@ -80,7 +80,7 @@ def test_duplicate_key_is_refused_naming_key_and_line(tmp_path):
     with pytest.raises(ConfigError, match="duplicate"):
         load(WorldConfig, p)
     # A YAML merge key is not a duplicate: the explicit value overrides the merged one.
-    from plume_pilot.dataconf import load_yaml
+    from plume_common.dataconf import load_yaml
 
     p.write_text("a: &b {x: 1, y: 2}\nc:\n  <<: *b\n  x: 3\n")
     assert load_yaml(p)["c"] == {"x": 3, "y": 2}

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from plume_pilot.dataconf import check_finite, check_int, check_positive, check_range
+from plume_common.dataconf import check_finite, check_int, check_positive, check_range
 
 
 def test_check_positive():

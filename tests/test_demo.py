@@ -10,7 +10,7 @@ import sys
 import pytest
 import yaml
 
-from plume_pilot import dataconf
+from plume_common import dataconf
 from plume_pilot.cli import build_parser, main
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, judge
 from plume_pilot.mission import load_mission

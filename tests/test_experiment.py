@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plume_pilot.dataconf import ConfigError
+from plume_common.dataconf import ConfigError
 from plume_pilot.experiment import (
     ExperimentSpec,
     StartRegion,

@@ -286,7 +286,7 @@ def test_without_near_level_the_rules_engage_at_the_first_detection():
 
 
 def test_the_field_mission_is_the_demo_mission_plus_the_sweep_and_the_gate():
-    from plume_pilot import resources
+    from plume_common import resources
     from plume_pilot.mission import load_mission
 
     demo = load_mission(resources.resolve("missions/demo.yaml"))
@@ -297,7 +297,7 @@ def test_the_field_mission_is_the_demo_mission_plus_the_sweep_and_the_gate():
 
 # ------------------------------------------------------------------ the field grid keys
 def _campaign(tmp_path, grid: str, name: str = "c.yaml"):
-    from plume_pilot import resources
+    from plume_common import resources
 
     p = tmp_path / name
     p.write_text(
@@ -355,7 +355,7 @@ def test_short_field_campaign_end_to_end(tmp_path, capsys):
     import csv
     import json
 
-    from plume_pilot import resources
+    from plume_common import resources
     from plume_pilot.cli import main
 
     src = resources.resolve("missions/campaign/field.yaml")

@@ -10,7 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from plume_pilot import dataconf, report
+from plume_common import dataconf
+from plume_pilot import report
 from plume_pilot.demo import DEMO_SCENARIO
 from plume_pilot.report import figures
 from plume_pilot.report.plume_mean import mean_concentration
@@ -229,7 +230,7 @@ def test_lateral_deviation_inset_has_axis_labels(tmp_path, saved) -> None:
 def test_outcome_map_draws_end_points_above_the_source_over_the_mean_plume(tmp_path, monkeypatch) -> None:
     from matplotlib.figure import Figure
 
-    from plume_pilot import resources
+    from plume_common import resources
     from plume_pilot.campaign import load_campaign
     from plume_pilot.campaign.report import outcome_map
 

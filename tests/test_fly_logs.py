@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from diskfull import full_disk
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.cli import main
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import SAMPLE_FIELDS, load_mission

@@ -21,7 +21,7 @@ import pytest
 import yaml
 from pymavlink import mavutil
 
-from plume_pilot import dataconf
+from plume_common import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
 from plume_pilot.mission import MissionRunner, load_mission
 from plume_pilot.testing import fly_against_sitl

@@ -16,7 +16,7 @@ from diskfull import full_disk
 from experiment_util import TINY
 
 import plume_pilot.campaign.runner as campaign_runner
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.store import _FULL_EXTRA, _MEASURES, KINDS
 from plume_pilot.cli import main

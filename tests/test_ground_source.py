@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plume_common.dataconf import ConfigError
 from plume_common.errors import ParameterError
 from plume_pilot.campaign import load_campaign
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.experiment.spec import load_spec
 from sim import kernels
 from sim.config import WorldConfig

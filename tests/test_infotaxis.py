@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plume_pilot.dataconf import ConfigError
+from plume_common.dataconf import ConfigError
 from plume_pilot.experiment.batch import compiled_path
 from plume_pilot.experiment.spec import ExperimentSpec, resolve_groups
 from plume_pilot.infotaxis import InfotaxisNavigator, make_navigator

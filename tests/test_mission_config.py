@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from plume_common.dataconf import ConfigError
 from plume_pilot.cli import main
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.mission import Action, load_mission
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"

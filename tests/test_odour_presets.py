@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from sitl_util import REPO, sitl_cmd, write_scenario
 
+from plume_common.dataconf import ConfigError
 from plume_common.errors import ParameterError
 from plume_common.sensor_presets import ODOUR_PRESETS, T90_PER_TAU
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.detector import DetectorParams, OdourDetector
 from plume_pilot.mission import mission_from_dict
 from sim.sitl import SensorParams

@@ -123,7 +123,7 @@ def test_installed_package_is_the_wheel(installed: Path, tmp_path: Path) -> None
         [
             str(installed / "python"),
             "-c",
-            "import plume_pilot, sim; from plume_pilot import resources; "
+            "import plume_pilot, sim; from plume_common import resources; "
             "print(plume_pilot.__file__); print(sim.__file__); "
             "print(resources.resolve('missions/paper/ti_sweep.yaml')); "
             "print(resources.resolve('paper/ti_sweep.yaml')); print(resources.demo_scenario())",

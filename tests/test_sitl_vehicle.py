@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from sitl_util import Harness, scenario, write_scenario
 
-from plume_pilot.dataconf import ConfigError
+from plume_common.dataconf import ConfigError
 from plume_pilot.sitl import load_scenario
 from sim.sitl import VehicleParams
 from sim.sitl.kinematics import Kinematics, VehicleState

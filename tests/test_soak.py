@@ -7,7 +7,7 @@ from __future__ import annotations
 import csv
 import json
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.bench.soak import (
     PILOT_ID,
     Injector,

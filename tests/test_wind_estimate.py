@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from sitl_util import Harness, scenario
 
+from plume_common.dataconf import ConfigError
 from plume_pilot.campaign.spec import load_campaign
-from plume_pilot.dataconf import ConfigError
 from sim.config import WorldConfig
 from sim.plume import PlumeParams
 from sim.sitl import SensorParams

@@ -134,7 +134,7 @@ def bench_campaign_dask(
     import csv
     import io
 
-    from plume_pilot import resources
+    from plume_common import resources
     from plume_pilot.campaign import load_campaign
     from plume_pilot.campaign.runner import run_campaign
 

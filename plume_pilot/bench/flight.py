@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold

@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from plume_common.dataconf import ConfigError
 from plume_pilot import report
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.experiment import (
     ExperimentSpec,
     FieldWorld,

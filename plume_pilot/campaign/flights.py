@@ -56,8 +56,8 @@ _SITL_FRONT_END = (
     "    pass\n"
     "if os.getppid() != int(sys.argv[1]):\n"
     "    sys.exit(1)\n"
-    "from plume_pilot.cli import main\n"
-    "sys.exit(main(['sitl', *sys.argv[2:]]))\n"
+    "from sim.sitl.cli import main\n"
+    "sys.exit(main(sys.argv[2:]))\n"
 )
 
 

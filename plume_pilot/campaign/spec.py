@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from plume_common import dataconf, resources
+from plume_common.dataconf import ConfigError, check_int, check_positive
 from plume_common.sensor_presets import ODOUR_PRESETS
-from plume_pilot import dataconf, resources
-from plume_pilot.dataconf import ConfigError, check_int, check_positive
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, fill_threshold, load_mission
 from plume_pilot.navigation import CastVariant

@@ -22,8 +22,8 @@ import shutil
 from pathlib import Path
 from typing import Any, TextIO
 
+from plume_common.dataconf import ConfigError
 from plume_pilot.campaign.spec import Campaign
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.experiment.store import atomic_write
 from plume_pilot.rundir import RunFiles, claim
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.cli.common import BUNDLED, HelpFormatter
 
 
@@ -140,10 +140,10 @@ def _print_section(title: str, values: dict[str, Any], stream: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from plume_common.dataconf import ConfigError
     from plume_pilot.bench import SECTIONS, bench_runner, bench_sweep, peak_memory_mb
     from plume_pilot.bench.curves import FLIERS, cost_curves, curve_table
     from plume_pilot.bench.dask import bench_campaign_dask, bench_dask
-    from plume_pilot.dataconf import ConfigError
 
     if getattr(args, "soak", False):
         return _run_soak(args)

@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.cli.common import BUNDLED, HelpFormatter
 
 # How long --scheduler waits for the scheduler to answer before it is an error, s.
@@ -67,10 +67,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from plume_common.dataconf import ConfigError
     from plume_pilot.campaign import load_campaign
     from plume_pilot.campaign.runner import run_campaign
     from plume_pilot.campaign.store import claim_out
-    from plume_pilot.dataconf import ConfigError
 
     def error(text: str) -> int:
         print(f"plume-pilot campaign: error: {text}", file=sys.stderr)

@@ -1,6 +1,7 @@
-"""What every face of the command line shares: the help layout, the bundled-file note and
-the argparse types of numbers that must be in range (a bad one is exit 2, naming the option),
-and how an outcome line names the end action."""
+"""What every face of the command line shares: the help layout and the bundled-file note
+(plume_common.cli's, which the SITL's own command line shares too), the argparse types of
+numbers that must be in range (a bad one is exit 2, naming the option), and how an outcome
+line names the end action."""
 
 from __future__ import annotations
 
@@ -8,24 +9,12 @@ import argparse
 import errno
 import math
 
+# The faces import these from here; the SITL's command line (python -m sim.sitl) shares them.
+from plume_common.cli import BUNDLED, HelpFormatter  # noqa: F401
+
 # A write that failed for want of space (disk full, quota): not bad input; exit 3, and what
 # was finished is kept.
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-
-# How a path argument finds the bundled missions/ files (plume_pilot.resources.resolve).
-BUNDLED = "a path that is not a file here may name a bundled one, e.g. {example}"
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows each option's default as "(default: X)", except where there is nothing to show
-    (no value, a flag that is off) or the help says it in words."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        # identity: 0 == False, and a seed of 0 is worth showing
-        if any(action.default is v for v in (None, False, argparse.SUPPRESS)) or "default" in text:
-            return text
-        return super()._get_help_string(action)
 
 
 def end_action_text(action: str | None) -> str:

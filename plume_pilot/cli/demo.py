@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.cli.common import HelpFormatter, end_action_text, nonnegative_int, positive_float
 
 
@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from plume_pilot.dataconf import ConfigError
+    from plume_common.dataconf import ConfigError
     from plume_pilot.demo import SitlExited, run_demo
     from plume_pilot.vehicle import VehicleError
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.cli.common import BUNDLED, DISK_FULL, HelpFormatter
 
 
@@ -56,8 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from plume_common.dataconf import ConfigError
     from plume_pilot import report
-    from plume_pilot.dataconf import ConfigError
     from plume_pilot.experiment import load_spec, run_experiment, run_experiments
     from plume_pilot.experiment.dask_backend import DaskBackend
     from plume_pilot.experiment.store import claim_out

@@ -122,9 +122,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_fly(args: argparse.Namespace) -> int:
+    from plume_common import resources
+    from plume_common.dataconf import ConfigError
     from plume_common.signing import parse_signing_key
-    from plume_pilot import resources
-    from plume_pilot.dataconf import ConfigError
     from plume_pilot.flight import StopRequest, default_log_dir, fly_mission
     from plume_pilot.mission import check_flyable, load_mission
     from plume_pilot.sensors import OdourVehicle

@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from plume_pilot import dataconf
-from plume_pilot.dataconf import ConfigError
+from plume_common import dataconf
+from plume_common.dataconf import ConfigError
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
 from sim.config import WorldConfig

@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 from typing import Any, TextIO
 
-from plume_pilot.dataconf import ConfigError
+from plume_common.dataconf import ConfigError
 from plume_pilot.experiment.spec import Batch, ExperimentSpec, Group, fmt_value, success_column
 from plume_pilot.rundir import RunFiles, claim
 

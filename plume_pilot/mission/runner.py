@@ -52,7 +52,7 @@ class MissionRunner(VehicleControl):
     ``on_sample(Sample)`` receives every step (logging); ``on_event(t_s, text)`` every
     status change (terse status lines). ``stop()`` may be called from another thread or a
     signal handler: the runner holds and ends with outcome ``interrupted``. A mission whose
-    ``sensor.threshold`` is unset is refused (:class:`plume_pilot.dataconf.ConfigError`).
+    ``sensor.threshold`` is unset is refused (:class:`plume_common.dataconf.ConfigError`).
     """
 
     def __init__(

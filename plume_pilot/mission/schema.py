@@ -1,5 +1,5 @@
 """The mission file: frozen dataclasses, validated on construction, loaded strictly from
-YAML by :mod:`plume_pilot.dataconf` (unknown keys and bad values name file, key, reason)."""
+YAML by :mod:`plume_common.dataconf` (unknown keys and bad values name file, key, reason)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from plume_common import dataconf
+from plume_common.dataconf import ConfigError, check_finite, check_int, check_positive, check_range
 from plume_common.errors import ParameterError
-from plume_pilot import dataconf
-from plume_pilot.dataconf import ConfigError, check_finite, check_int, check_positive, check_range
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
 
@@ -350,7 +350,7 @@ class Mission:
 
 
 def load_mission(path: str | Path) -> Mission:
-    """Load and validate a mission file; raises :class:`plume_pilot.dataconf.ConfigError`."""
+    """Load and validate a mission file; raises :class:`plume_common.dataconf.ConfigError`."""
     return dataconf.load(Mission, path)
 
 

@@ -31,6 +31,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from plume_common.connection import udp_host_port
 from plume_pilot.sensors.readings import (
     MAX_DATAGRAM_BYTES,
     MAX_LINE_BYTES,
@@ -407,10 +408,6 @@ def _parse_spec(text: str, what: str) -> OdourSpec:
             raise ValueError(f"{what}: serial baud rate must be > 0, got {text!r}")
         return OdourSpec("serial", path=path, baud=b, sensor=what)
     if kind == "udp" and rest:
-        host, colon, port = rest.removeprefix("//").rpartition(":")
-        if not colon or not host:
-            raise ValueError(f"{what}: udp needs HOST:PORT, e.g. udp:0.0.0.0:14600, got {text!r}")
-        if not port.isdigit() or not 1 <= int(port) <= 65535:
-            raise ValueError(f"{what}: udp port must be 1..65535, got {text!r}")
-        return OdourSpec("udp", host=host, port=int(port), sensor=what)
+        host, port = udp_host_port(text, what)
+        return OdourSpec("udp", host=host, port=port, sensor=what)
     raise ValueError(f"{what}: expected {_FORMS}, got {text!r}")

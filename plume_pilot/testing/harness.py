@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import Mission, MissionResult, MissionRunner, fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold

@@ -1,8 +1,8 @@
 """The bundled SITL as a child process, and its truth file read back.
 
 The harness the demo, the fly bench and the end-to-end tests start the SITL with. It runs
-the SITL's command-line front end (``plume-pilot sitl``) by module name, so the sim side
-needs no import of the pilot's package; ``command`` replaces that front end if needed.
+the SITL's own command line (``python -m sim.sitl``); ``command`` replaces that front end
+if needed.
 """
 
 from __future__ import annotations
@@ -20,9 +20,8 @@ from pathlib import Path
 # packages there even when nothing is installed.
 ROOT = Path(__file__).resolve().parents[2]
 
-# ``python -m plume_pilot.cli sitl``: the SITL's command line (the pilot package is the
-# front end that loads scenario YAML strictly).
-SITL_COMMAND: tuple[str, ...] = (sys.executable, "-m", "plume_pilot.cli", "sitl")
+# ``python -m sim.sitl``: the SITL's own command line (sim.sitl.cli).
+SITL_COMMAND: tuple[str, ...] = (sys.executable, "-m", "sim.sitl")
 
 
 class SitlProcess:

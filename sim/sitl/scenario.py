@@ -1,7 +1,7 @@
 """SITL scenario: the world, where the vehicle starts, its limits, its sensors, faults.
 
 Plain frozen dataclasses with validation; ``plume_pilot.sitl_cli`` loads them from YAML with
-``plume_pilot.dataconf`` (sim/ itself never imports plume_pilot). Units in names, sim time.
+``plume_common.dataconf`` (sim/ itself never imports plume_pilot). Units in names, sim time.
 """
 
 from __future__ import annotations

@@ -1,11 +1,13 @@
 """pymavlink backend for PX4 and ArduPilot.
 
 Modules: ``clock`` (the injected host clock and the vehicle-time estimate), ``link``
-(connection strings, the connection, the tlog, the receiver thread), ``decode`` (pure:
+(the connection, the tlog, the receiver thread; its connection strings are
+``plume_common.connection``'s, re-exported here), ``decode`` (pure:
 message -> vehicle state -> telemetry), ``stream`` (the vehicle-time setpoint stream),
 ``commands`` (commands, acks, modes) and ``vehicle`` (the ``MavlinkVehicle`` façade).
 """
 
+from plume_common.connection import check_resolves, normalize_url
 from plume_pilot.vehicle.mavlink.clock import HostClock, ManualClock, SystemClock, VehicleClock
 from plume_pilot.vehicle.mavlink.decode import (
     COPTER,
@@ -20,7 +22,6 @@ from plume_pilot.vehicle.mavlink.decode import (
     px4_mode,
     wind_from_ardupilot,
 )
-from plume_pilot.vehicle.mavlink.link import check_resolves, normalize_url
 from plume_pilot.vehicle.mavlink.stream import VELOCITY_ONLY_MASK
 from plume_pilot.vehicle.mavlink.vehicle import MavlinkVehicle
 

@@ -15,12 +15,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+from plume_common.connection import normalize_url
 from plume_pilot.vehicle.base import Autopilot, ConnectTimeout, LogWriteFailed, Telemetry, Vehicle
 from plume_pilot.vehicle.mavlink import decode
 from plume_pilot.vehicle.mavlink.clock import HostClock, SystemClock, VehicleClock
 from plume_pilot.vehicle.mavlink.commands import Commander
 from plume_pilot.vehicle.mavlink.decode import VehicleState, mavlink
-from plume_pilot.vehicle.mavlink.link import Link, Receiver, normalize_url
+from plume_pilot.vehicle.mavlink.link import Link, Receiver
 from plume_pilot.vehicle.mavlink.lockstep import Inbox
 from plume_pilot.vehicle.mavlink.stream import SetpointStream, stream_stats
 

@@ -1,6 +1,7 @@
 """The bundled files of ``missions/``: the demo's mission and world, the SITL scenarios and
 the paper experiments, found the same way from a source checkout and from an installed
-wheel (where ``missions/`` ships as the package data ``plume_pilot.missions``).
+wheel (where ``missions/`` ships as the package data ``plume_pilot.missions``). Shared by the
+pilot's command line and the SITL's (``python -m sim.sitl``).
 
 A path given on the command line is the user's file when it exists; otherwise, if it names a
 bundled file (``missions/paper/ti_sweep.yaml`` or ``paper/ti_sweep.yaml``), the bundled copy.
@@ -8,23 +9,20 @@ bundled file (``missions/paper/ti_sweep.yaml`` or ``paper/ti_sweep.yaml``), the 
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
-# A source checkout (or an editable install): the repository's top-level folder.
-_CHECKOUT = Path(__file__).resolve().parent.parent / "missions"
+# Both places, beside this package: an installed wheel puts missions/ in plume_pilot/missions
+# next to plume_common/; a source checkout (or an editable install) has it at the top level.
+# Found by path, not by importing plume_pilot.missions: the SITL's own command line uses
+# this and loads nothing of the pilot.
+_TOP = Path(__file__).resolve().parent.parent
+_INSTALLED = _TOP / "plume_pilot" / "missions"
+_CHECKOUT = _TOP / "missions"
 
 
 def missions_dir() -> Path:
     """The folder of the bundled missions."""
-    try:
-        root = resources.files("plume_pilot.missions")
-    except ModuleNotFoundError:
-        return _CHECKOUT
-    # A wheel installs a plain directory; anything else (an editable install that maps the
-    # package elsewhere) falls back to the checkout.
-    path = Path(str(root))
-    return path if (path / "demo.yaml").is_file() else _CHECKOUT
+    return _INSTALLED if (_INSTALLED / "demo.yaml").is_file() else _CHECKOUT
 
 
 def mission_file(*parts: str) -> Path:
