@@ -19,6 +19,7 @@ from pathlib import Path
 
 from plume_common import dataconf, resources
 from plume_pilot.flight import fly_mission
+from plume_pilot.metrics import judge
 from plume_pilot.mission import fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold
 from plume_pilot.vehicle import VehicleError
@@ -179,37 +180,4 @@ def run_demo(
         "success": verdict["success"],
         "verdict": verdict,
         "sitl_returncode": sitl.returncode,
-    }
-
-
-def judge(summary: dict, states: list[dict], final: dict | None) -> dict:
-    """The ground truth's verdict on the search (up to the pilot's end of mission, so a
-    return-to-launch afterwards cannot count): closest approach to the source, and the
-    paper's criterion, crossing the source line (x = 0) within a radius.
-
-    ``success`` is the truth's alone: the vehicle came within the scenario's largest radius
-    of the source during the search. Whether the pilot *knew* it (declared arrival) is a
-    separate question, reported as ``arrival_declared`` and ``pilot_claim_correct``; a
-    pilot that declares arrival far from the source is wrong, and one that reaches the
-    source but calls the plume lost has missed it."""
-    t_end = summary["times_s"]["end"] or 0.0
-    during = [s for s in states if s["t_s"] <= t_end + 1e-6]
-    closest = min((math.hypot(*s["plume_xy_m"]) for s in during), default=float("nan"))
-    radii = sorted(float(r) for r in (final or {}).get("success", {}) or {"2.0": 0})
-    t_x = (final or {}).get("crossing_t_s")
-    crossed = t_x is not None and t_x <= t_end + 1e-6
-    y_x = (final or {}).get("crossing_plume_y_m") if crossed else None
-    radius = radii[-1] if radii else 2.0
-    reached = bool(closest <= radius)
-    return {
-        "search_end_s": t_end,
-        "closest_approach_m": closest,
-        "success_radius_m": radius,
-        "crossed_source_line": crossed,
-        "crossing_y_m": y_x,
-        "crossing_success": {str(r): bool(crossed and abs(y_x) <= r) for r in radii},
-        "arrival_declared": summary["outcome"] == "arrived",
-        "success": reached,
-        "pilot_claim_correct": (summary["outcome"] == "arrived") == reached,
-        "autopilot_failsafes": (final or {}).get("failsafes", []),
     }

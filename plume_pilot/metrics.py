@@ -13,10 +13,14 @@ transverse location (y), the time is determined"); if it never crosses, at the l
   over samples depends on the sampling rate, so the path is resampled every
   ``sample_s`` seconds (default 1 s) before summing; the result is dimensionless.
 * success for radius R: crossed x = 0 with |y| <= R at the crossing.
+
+A full-loop flight (the demo, a campaign's flights) is judged the same way from the SITL's
+ground truth, not the pilot's own word: :func:`judge`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,3 +112,36 @@ def success_rates(
         ok = started & np.asarray(crossed, dtype=bool) & (y <= r)
         out[float(r)] = float(ok.sum() / n) if n else float("nan")
     return out
+
+
+def judge(summary: dict, states: list[dict], final: dict | None) -> dict:
+    """The ground truth's verdict on the search (up to the pilot's end of mission, so a
+    return-to-launch afterwards cannot count): closest approach to the source, and the
+    paper's criterion, crossing the source line (x = 0) within a radius.
+
+    ``success`` is the truth's alone: the vehicle came within the scenario's largest radius
+    of the source during the search. Whether the pilot *knew* it (declared arrival) is a
+    separate question, reported as ``arrival_declared`` and ``pilot_claim_correct``; a
+    pilot that declares arrival far from the source is wrong, and one that reaches the
+    source but calls the plume lost has missed it."""
+    t_end = summary["times_s"]["end"] or 0.0
+    during = [s for s in states if s["t_s"] <= t_end + 1e-6]
+    closest = min((math.hypot(*s["plume_xy_m"]) for s in during), default=float("nan"))
+    radii = sorted(float(r) for r in (final or {}).get("success", {}) or {"2.0": 0})
+    t_x = (final or {}).get("crossing_t_s")
+    crossed = t_x is not None and t_x <= t_end + 1e-6
+    y_x = (final or {}).get("crossing_plume_y_m") if crossed else None
+    radius = radii[-1] if radii else 2.0
+    reached = bool(closest <= radius)
+    return {
+        "search_end_s": t_end,
+        "closest_approach_m": closest,
+        "success_radius_m": radius,
+        "crossed_source_line": crossed,
+        "crossing_y_m": y_x,
+        "crossing_success": {str(r): bool(crossed and abs(y_x) <= r) for r in radii},
+        "arrival_declared": summary["outcome"] == "arrived",
+        "success": reached,
+        "pilot_claim_correct": (summary["outcome"] == "arrived") == reached,
+        "autopilot_failsafes": (final or {}).get("failsafes", []),
+    }

@@ -18,9 +18,7 @@ from plume_common.dataconf import ConfigError
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.flights import (
     IdealVehicle,
-    UpwindNavigator,
     fly_ideal,
-    lockstep_supported,
     resolve_sitl_mode,
     source_estimate_ne,
     verdict,
@@ -28,7 +26,6 @@ from plume_pilot.campaign.flights import (
 from plume_pilot.campaign.runner import run_campaign
 from plume_pilot.campaign.spec import scenario_yaml
 from plume_pilot.cli import main
-from plume_pilot.navigation import NavigatorParams
 from plume_pilot.sitl import load_scenario
 from sim.sitl.autopilot import Autopilot
 
@@ -128,15 +125,14 @@ def test_cli_bad_input_exits_2_naming_the_problem(tmp_path, capsys):
         ([str(good), "--out", out, "--seed", "-3"], "--seed must be >= 0"),
         ([str(good), "--out", out, "--resume"], "no campaign to resume here"),
     ]
-    if not lockstep_supported():
-        cases.append(([str(good), "--out", out, "--sitl-mode", "lockstep"], "lockstep is not supported"))
     for argv, text in cases:
         assert main(["campaign", *argv]) == 2, argv
         assert text in capsys.readouterr().err
 
 
-def test_auto_mode_is_lockstep_where_the_harness_supports_it():
-    assert resolve_sitl_mode("auto") == ("lockstep" if lockstep_supported() else "speed")
+def test_auto_mode_is_lockstep():
+    assert resolve_sitl_mode("auto") == "lockstep"
+    assert resolve_sitl_mode("lockstep") == "lockstep"
     assert resolve_sitl_mode("speed") == "speed"
 
 
@@ -209,15 +205,6 @@ def test_the_ideal_vehicle_flies_in_the_sitl_s_world():
     assert np.array_equal(ap.world.plume.xy, ideal.world.plume.xy)  # the same puffs, exactly
 
 
-def test_the_upwind_baseline_flies_straight_upwind_after_the_first_detection():
-    nav = UpwindNavigator(NavigatorParams(ground_speed_m_s=0.5), np.array([1], dtype=np.uint64))
-    wind = np.array([[0.0, 2.0]])
-    assert np.all(nav.step(0.0, np.array([False]), wind).velocity_m_s == 0.0)  # waits
-    for k, det in enumerate([True, False, False, False, False, False]):
-        v = nav.step(0.1 * (k + 1), np.array([det]), wind).velocity_m_s
-        np.testing.assert_allclose(v, [[0.0, -0.5]])  # never casts
-
-
 def test_ideal_flights_are_deterministic_and_judged(tmp_path):
     c = load_campaign(write_campaign(tmp_path, "  autopilot: [px4]\n  turbulence_intensity: [0.15]\n"))
     f = c.flight(0)
@@ -226,7 +213,7 @@ def test_ideal_flights_are_deterministic_and_judged(tmp_path):
     assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
     assert a["how"] == "mission"
     up = fly_ideal(f, 2.0, upwind=True)
-    assert up["how"] in ("campaign baseline", "navigator strategy")
+    assert up["how"] == "navigator strategy"  # the navigator's own Strategy.UPWIND
     assert a["search_end_s"] <= 25.0 + 0.2  # the campaign's cap on mission time
 
 

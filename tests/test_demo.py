@@ -12,7 +12,8 @@ import yaml
 
 from plume_common import dataconf
 from plume_pilot.cli import build_parser, main
-from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO, judge
+from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
+from plume_pilot.metrics import judge
 from plume_pilot.mission import load_mission
 from plume_pilot.testing import fly_against_sitl
 from sim.sitl.scenario import Scenario
@@ -66,32 +67,6 @@ def test_demo_mission_reaches_the_source_by_the_truth(sitl):
     assert v["success"] and v["pilot_claim_correct"], (report.result.reason, v)
     assert report.outcome == "arrived" and v["autopilot_failsafes"] == []
     assert report.final["link"]["lockstep_idle"] == 0
-
-
-def test_judge_counts_only_the_search():
-    summary = {"outcome": "arrived", "times_s": {"end": 10.0}}
-    states = [{"t_s": t, "plume_xy_m": [10.0 - t * 0.5, 0.0]} for t in range(0, 21)]
-    final = {
-        "success": {"0.5": True, "2": True},
-        "crossing_t_s": 20.0,
-        "crossing_plume_y_m": 0.0,
-        "failsafes": [],
-    }
-    v = judge(summary, states, final)
-    # At t = 10 s the vehicle was 5 m from the source; what happened after (e.g. an RTL
-    # through the source) does not count.
-    assert v["closest_approach_m"] == 5.0 and not v["success"] and not v["crossed_source_line"]
-    v = judge({"outcome": "arrived", "times_s": {"end": 20.0}}, states, final)
-    assert v["success"] and v["crossed_source_line"] and v["crossing_success"]["0.5"]
-    assert v["pilot_claim_correct"]
-    # Reached but not recognised: the truth says success, the pilot's claim is wrong.
-    v = judge({"outcome": "plume_lost", "times_s": {"end": 20.0}}, states, final)
-    assert v["success"] and not v["arrival_declared"] and not v["pilot_claim_correct"]
-    # A false arrival claim 5 m from the source.
-    v = judge({"outcome": "arrived", "times_s": {"end": 10.0}}, states, final)
-    assert not v["success"] and not v["pilot_claim_correct"]
-    v = judge({"outcome": "max_time", "times_s": {"end": 10.0}}, states, final)
-    assert not v["success"] and v["pilot_claim_correct"]
 
 
 def test_unusable_out_dir_is_bad_input(tmp_path, capsys):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from plume_pilot.metrics import crossing, flight_metrics, lateral_deviation, success_rates
+from plume_pilot.metrics import crossing, flight_metrics, judge, lateral_deviation, success_rates
 
 
 def test_straight_upwind_flight():
@@ -61,3 +61,29 @@ def test_success_rates_exclude_not_started():
     started = np.array([True, True, True, False])
     r = success_rates(y, crossed, started, [0.15, 0.5])
     assert r == {0.15: pytest.approx(1 / 3), 0.5: pytest.approx(2 / 3)}
+
+
+def test_judge_counts_only_the_search():
+    summary = {"outcome": "arrived", "times_s": {"end": 10.0}}
+    states = [{"t_s": t, "plume_xy_m": [10.0 - t * 0.5, 0.0]} for t in range(0, 21)]
+    final = {
+        "success": {"0.5": True, "2": True},
+        "crossing_t_s": 20.0,
+        "crossing_plume_y_m": 0.0,
+        "failsafes": [],
+    }
+    v = judge(summary, states, final)
+    # At t = 10 s the vehicle was 5 m from the source; what happened after (e.g. an RTL
+    # through the source) does not count.
+    assert v["closest_approach_m"] == 5.0 and not v["success"] and not v["crossed_source_line"]
+    v = judge({"outcome": "arrived", "times_s": {"end": 20.0}}, states, final)
+    assert v["success"] and v["crossed_source_line"] and v["crossing_success"]["0.5"]
+    assert v["pilot_claim_correct"]
+    # Reached but not recognised: the truth says success, the pilot's claim is wrong.
+    v = judge({"outcome": "plume_lost", "times_s": {"end": 20.0}}, states, final)
+    assert v["success"] and not v["arrival_declared"] and not v["pilot_claim_correct"]
+    # A false arrival claim 5 m from the source.
+    v = judge({"outcome": "arrived", "times_s": {"end": 10.0}}, states, final)
+    assert not v["success"] and not v["pilot_claim_correct"]
+    v = judge({"outcome": "max_time", "times_s": {"end": 10.0}}, states, final)
+    assert not v["success"] and v["pilot_claim_correct"]

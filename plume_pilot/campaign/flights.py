@@ -27,10 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from plume_pilot.campaign.spec import Flight, scenario_yaml
-from plume_pilot.demo import judge
 from plume_pilot.flight import fly_mission
+from plume_pilot.metrics import judge
 from plume_pilot.mission import Mission, MissionRunner
-from plume_pilot.navigation import Navigator, NavOutput, Phase, Strategy
+from plume_pilot.navigation import Strategy
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.fake import FakeFaults, FakeVehicle
 from sim.sitl.process import SitlProcess, read_truth
@@ -61,21 +61,10 @@ _SITL_FRONT_END = (
 )
 
 
-def lockstep_supported() -> bool:
-    """Whether the SITL harness can run the SITL in lockstep (``SitlProcess(lockstep=...)``)."""
-    import inspect
-
-    return "lockstep" in inspect.signature(SitlProcess).parameters
-
-
 def resolve_sitl_mode(mode: str) -> str:
-    """``auto`` -> ``lockstep`` where supported, else ``speed``; ``lockstep`` where it is not
-    supported is refused (ValueError)."""
-    if mode == "auto":
-        return "lockstep" if lockstep_supported() else "speed"
-    if mode == "lockstep" and not lockstep_supported():
-        raise ValueError("sitl.mode: lockstep is not supported by this SITL harness (use speed)")
-    return mode
+    """``auto`` -> ``lockstep`` (the SITL harness always has it); ``lockstep`` and ``speed``
+    as they are."""
+    return "lockstep" if mode == "auto" else mode
 
 
 # -- the verdict ------------------------------------------------------------------------------
@@ -86,7 +75,7 @@ def verdict(
     scenario: Scenario,
     arrival_radius_m: float,
 ) -> dict:
-    """The truth's verdict on one flight (``plume_pilot.demo.judge``) plus the campaign's
+    """The truth's verdict on one flight (``plume_pilot.metrics.judge``) plus the campaign's
     measures: the arrival class, the final distance to the source (at the end of the search)
     and the pilot's source-estimate error."""
     v = judge(summary, states, final)
@@ -284,40 +273,18 @@ class IdealVehicle(FakeVehicle):
             self.states.append({"t_s": self.t_s, "plume_xy_m": [x, y], "ned_m": [n, e, d]})
 
 
-class UpwindNavigator(Navigator):
-    """The straight-upwind baseline: at rest until the first detection, then upwind at the
-    ground speed for good (the navigator's counters are kept as the strategy's own)."""
-
-    def step(self, t_s: float, detected: np.ndarray, wind_m_s: np.ndarray) -> NavOutput:
-        out = super().step(t_s, detected, wind_m_s)
-        wind = np.asarray(wind_m_s, dtype=float).reshape(-1, 2)
-        speed = np.hypot(wind[:, 0], wind[:, 1])
-        moving = (out.phase != Phase.WAIT) & (speed > self.params.min_wind_m_s)
-        up = -wind / np.where(moving, speed, 1.0)[:, None]
-        vel = np.where(moving[:, None], up * self.params.ground_speed_m_s, 0.0)
-        return NavOutput(velocity_m_s=vel, phase=out.phase)
-
-
-def _upwind_strategy() -> Strategy | None:
-    return getattr(Strategy, "UPWIND", None)
-
-
 def fly_ideal(flight: Flight, arrival_radius_m: float, *, upwind: bool = False) -> dict:
     """The flight's mission on the ideal vehicle in the flight's world (``upwind``: the
     straight-upwind baseline instead of the mission's strategy)."""
     mission: Mission = flight.mission
     if mission.sensor.compensates:  # its reading is the concentration itself: nothing to undo
         mission = dataclasses.replace(mission, sensor=mission.sensor.without_dynamics())
-    native = _upwind_strategy() if upwind else None
-    if native is not None:
-        nav = dataclasses.replace(mission.strategy.navigator, strategy=native)
+    if upwind:
+        nav = dataclasses.replace(mission.strategy.navigator, strategy=Strategy.UPWIND)
         mission = dataclasses.replace(mission, strategy=dataclasses.replace(mission.strategy, navigator=nav))
     vehicle = IdealVehicle(flight.scenario, flight.seed)
     t0 = time.monotonic()
     runner = MissionRunner(mission, vehicle, on_event=lambda t_s, text: None)
-    if upwind and native is None:
-        nav = UpwindNavigator(runner.navigator.params, runner.navigator.state.seeds)
-        runner.plume.navigator = runner.navigator = nav
     vehicle.connect()
     result = runner.run()
     # The pilot's estimate, as the full loop's summary.json has it (the arrival rule's).
@@ -333,7 +300,5 @@ def fly_ideal(flight: Flight, arrival_radius_m: float, *, upwind: bool = False) 
         summary, vehicle.states, vehicle.truth.final(vehicle.t_s), flight.scenario, arrival_radius_m
     )
     rec["wall_s"] = time.monotonic() - t0
-    rec["how"] = (
-        "navigator strategy" if native is not None else ("campaign baseline" if upwind else "mission")
-    )
+    rec["how"] = "navigator strategy" if upwind else "mission"
     return rec
