@@ -3,11 +3,18 @@
 * :mod:`~plume_pilot.experiment.spec`: the experiment file, its groups, batches and seeds.
 * :mod:`~plume_pilot.experiment.env`: the vectorised environment (wind, puffs, odour
   sensors of F fields x N fliers; ``reset(seeds)`` / ``step(velocities)``).
-* :mod:`~plume_pilot.experiment.runner`: flying batches (the detector and navigator as the
-  policy), worker processes, progress, :func:`run_experiment`.
+* :mod:`~plume_pilot.experiment.batch`: one batch flown (the detector and navigator as the
+  policy), by the strategy and by its straight-upwind twins; the numpy reference.
+* :mod:`~plume_pilot.experiment.fused`: the same batch in one compiled loop (numba), bit for
+  bit; its kernels are the ``_*_kernel`` modules and ``_kernel_layout``, its kept flights
+  :mod:`~plume_pilot.experiment.trajectories`, its warm-up :mod:`~plume_pilot.experiment.warm`.
+* :mod:`~plume_pilot.experiment.runner`: running an experiment's batches with progress,
+  :func:`run_experiment`; :mod:`~plume_pilot.experiment.workers` (worker processes and
+  interruption, :class:`ExperimentInterrupted`) or
+  :mod:`~plume_pilot.experiment.dask_backend` (a Dask cluster) fly them.
 * :mod:`~plume_pilot.experiment.store`: the results directory (parts, resume, flights.csv).
-* :mod:`~plume_pilot.experiment.workers`: worker processes and interruption
-  (:class:`ExperimentInterrupted`).
+* :mod:`~plume_pilot.experiment.start`: the start region's width from each group's world;
+  :mod:`~plume_pilot.experiment.plume_stats`: the plume statistics beside the results.
 
 The command line (``plume-pilot experiment``) lives in ``plume_pilot.cli``; it calls
 :func:`load_spec` and :func:`run_experiment`.
