@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
+from plume_common.dataconf import ConfigError
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.flights import fly_ideal
-from plume_pilot.dataconf import ConfigError
 from plume_pilot.infotaxis import InfotaxisNavigator
 from plume_pilot.mission import MissionRunner
 from plume_pilot.navigation import Navigator, Strategy
@@ -95,7 +95,7 @@ def test_an_infotaxis_cell_flies_on_the_ideal_vehicle(tmp_path):
 
 
 def test_the_bundled_strategies_campaign_loads():
-    from plume_pilot import resources
+    from plume_common import resources
 
     c = load_campaign(resources.resolve("missions/campaign/strategies.yaml"))
     kinds = [f.mission.strategy.navigator.strategy for f in c.flights()[:2]]

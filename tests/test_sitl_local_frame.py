@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_util import Harness, scenario
 
-from sim.errors import ParameterError
+from plume_common.errors import ParameterError
 from sim.sitl.scenario import Scenario
 
 POS_ONLY = 0b110111111000  # use position; ignore velocity, acceleration, yaw, yaw rate

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plume_pilot import resources
+from plume_common import resources
 from plume_pilot.campaign.flights import IdealVehicle
 from plume_pilot.mission import MissionRunner, fill_threshold, load_mission
 from plume_pilot.sitl import load_scenario, world_threshold
