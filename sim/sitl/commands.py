@@ -83,6 +83,7 @@ class CommandHandler:
             mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
             mavlink.MAVLINK_MSG_ID_PING: self._on_ping,
+            mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL: self._on_manual_control,
         }
         if not self.px4:  # PX4 does not handle the deprecated REQUEST_DATA_STREAM
             self._handlers[mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM] = self._on_request_data_stream
@@ -346,6 +347,10 @@ class CommandHandler:
         self.machine.accept_setpoint(Setpoint(tuple(px), tuple(vx), yaw, yaw_rate, self.clock.t_us))
         out.count("rx_setpoint")
         self._echo(msg.time_boot_ms)
+
+    def _on_manual_control(self, msg) -> None:
+        ok = self.machine.manual.handle(msg)
+        self.out.count("rx_manual_control" if ok else "rx_manual_control_ignored")
 
     # ------------------------------------------------------------------ ping, timesync, params
     def _on_ping(self, msg) -> None:

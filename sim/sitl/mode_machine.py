@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl import modes as M
 from sim.sitl.kinematics import VehicleState
+from sim.sitl.manual_control import ManualControl
 from sim.sitl.mission_flight import MissionFlight
 from sim.sitl.modes import Behaviour, Mode
 from sim.sitl.outputs import Outputs, SimClock
@@ -88,6 +89,8 @@ class ModeMachine:
         self.mission: MissionFlight | None = None
         # Called when the vehicle arms (the telemetry sends HOME_POSITION).
         self.on_armed: Callable[[], None] = lambda: None
+        # MANUAL_CONTROL: the virtual stick and the RC-loss rule.
+        self.manual = ManualControl(flavour, self)
 
     @property
     def behaviour(self) -> Behaviour:
@@ -111,6 +114,7 @@ class ModeMachine:
         st = self.s
         self.hold_ned = list(st.pos)
         self.braking = st.in_air
+        self.manual.reset_holds()
         if self.mission is not None:
             if old.behaviour is Behaviour.MISSION:
                 self.mission.stop()
@@ -136,8 +140,8 @@ class ModeMachine:
         """A mode change asked for by the client; returns the MAV_RESULT.
 
         PX4 (Commander.cpp, DO_SET_MODE): a mode it cannot enter now is TEMPORARILY_REJECTED
-        (the manual modes need manual control, which this SITL never has; a mission needs a
-        mission; OFFBOARD needs the offboard signal)."""
+        (the manual modes need manual control: a MANUAL_CONTROL stream younger than
+        COM_RC_LOSS_T; a mission needs a mission; OFFBOARD needs the offboard signal)."""
         if mode is None:
             return DENIED
         refused = TEMP_REJECTED if self.px4 else DENIED
@@ -148,7 +152,7 @@ class ModeMachine:
         if beh is Behaviour.OFFBOARD and not self.offboard_signal_ok():
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, "Offboard refused: no recent setpoint")
             return TEMP_REJECTED
-        if self.px4 and mode in M.PX4_MANUAL_CONTROL_MODES:
+        if self.px4 and mode in M.PX4_MANUAL_CONTROL_MODES and not self.manual.valid:
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"{mode.label} refused: no manual control")
             return TEMP_REJECTED
         if beh is Behaviour.MISSION and not self._mission_startable():
@@ -276,6 +280,7 @@ class ModeMachine:
 
     # ------------------------------------------------------------------ timing rules
     def timing_rules(self) -> None:
+        self.manual.tick()
         t_us = self.clock.t_us
         beh = self.behaviour
         if beh is Behaviour.OFFBOARD:
@@ -364,6 +369,8 @@ class ModeMachine:
                 elif vi is not None:
                     v[i] = vi
             return v[0], v[1], v[2]
+        if self.manual.flies(self.mode):
+            return self.manual.velocity(self.mode, tau)
         if self.braking:
             v = st.vel
             if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0.05**2:
@@ -428,6 +435,8 @@ class ModeMachine:
     def yaw_rate_command(self) -> float:
         """Yaw rate the active setpoint asks for (before the rate limit), rad/s."""
         sp = self.setpoint
+        if self.manual.flies(self.mode):
+            return self.manual.yaw_rate()
         if self.guided_timed_out and self.behaviour is Behaviour.GUIDED:
             return 0.0  # ArduCopter velaccel_control_run: rate yaw goes to HOLD on the timeout
         if self.behaviour in _STEERED and sp is not None:

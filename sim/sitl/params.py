@@ -247,12 +247,16 @@ def _mission_specs(flavour: str) -> dict[str, _Spec]:
     }
 
 
-# Parameters no model here reads, at the flavour's defaults and types, so a ground station's
-# download and a client's get_param_int find what they look for. PX4: mavlink_params.c
+# Parameters at the flavour's defaults and types: most no model here reads (so a ground
+# station's download and a client's get_param_int find what they look for); the manual-control
+# ones (COM_RC_LOSS_T, COM_RCL_EXCEPT, COM_FAIL_ACT_T, NAV_RCL_ACT, MPC_VEL_MANUAL, MPC_MAN_Y_MAX;
+# FS_THR_ENABLE, FS_OPTIONS, THR_DZ, PILOT_SPEED_UP/_DN, LOIT_SPEED) sim.sitl.manual_control
+# reads. PX4: mavlink_params.c
 # (MAV_*), system_params.c (SYS_*; SYS_FAILURE_EN 1 as the posix rcS sets it for SITL),
 # commander_params.c (COM_*), navigator_params.c (NAV_*), rtl_params.c (RTL_*),
 # battery_params.c (BAT_*), follow_target_params.c (FLW_TGT_*),
-# multicopter_position_control_limits_params.yaml (MPC_XY_CRUISE).
+# multicopter_position_control_limits_params.yaml (MPC_XY_CRUISE), multicopter_position_mode_params
+# .yaml (MPC_VEL_MANUAL), multicopter_stabilized_mode_params.yaml (MPC_MAN_Y_MAX).
 _PX4_STORED: dict[str, tuple] = {
     "MAV_SYS_ID": (1, 1, 250, None, 1.0, I32),
     "MAV_COMP_ID": (1, 1, 250, None, 1.0, I32),
@@ -260,9 +264,13 @@ _PX4_STORED: dict[str, tuple] = {
     "SYS_AUTOSTART": (4001, 0, 9999999, None, 1.0, I32),
     "SYS_FAILURE_EN": (1, 0, 1, None, 1.0, I32),
     "COM_RC_LOSS_T": (0.5, 0.0, 35.0),
+    "COM_RCL_EXCEPT": (0, 0, 31, None, 1.0, I32),
+    "COM_FAIL_ACT_T": (5.0, 0.0, 25.0),
+    "MPC_VEL_MANUAL": (10.0, 3.0, 20.0),
+    "MPC_MAN_Y_MAX": (150.0, 0.0, 400.0),
     "COM_ARM_WO_GPS": (1, 0, 2, None, 1.0, I32),
     "COM_OBL_RC_ACT": (0, 0, 7, None, 1.0, I32),
-    "NAV_RCL_ACT": (2, 0, 6, None, 1.0, I32),
+    "NAV_RCL_ACT": (2, 0, 7, None, 1.0, I32),
     "NAV_DLL_ACT": (0, 0, 6, None, 1.0, I32),
     "MPC_XY_CRUISE": (5.0, 3.0, 20.0),
     "RTL_DESCEND_ALT": (30.0, 2.0, 100.0),
@@ -280,7 +288,9 @@ _PX4_STORED: dict[str, tuple] = {
 # ArduCopter Parameters.h/.cpp (SYSID_* AP_Int16, RTL_ALT_FINAL/RTL_CLIMB_MIN/RTL_SPEED
 # AP_Int16, RTL_LOIT_TIME AP_Int32, FLTMODE1-6/FLTMODE_CH/FS_THR_ENABLE/FS_GCS_ENABLE/
 # FS_EKF_ACTION AP_Int8, FS_THR_VALUE AP_Int16; FLIGHT_MODE_n default STABILIZE, config.h),
-# AP_MotorsMatrix FRAME_CLASS/FRAME_TYPE AP_Int8.
+# AP_MotorsMatrix FRAME_CLASS/FRAME_TYPE AP_Int8; FS_OPTIONS AP_Int32 (default 16,
+# GCS_CONTINUE_IF_PILOT_CONTROL), THR_DZ / PILOT_SPEED_UP / PILOT_SPEED_DN AP_Int16 (cm/s),
+# AC_Loiter LOIT_SPEED AP_Float (cm/s, LOITER_SPEED_DEFAULT 1250).
 _ARDUPILOT_STORED: dict[str, tuple] = {
     "SYSID_THISMAV": (1, 1, 255, None, 1.0, I16),
     "SYSID_MYGCS": (255, 1, 255, None, 1.0, I16),
@@ -292,6 +302,11 @@ _ARDUPILOT_STORED: dict[str, tuple] = {
     "FLTMODE_CH": (5, 0, 16, None, 1.0, I8),
     "FS_THR_ENABLE": (1, 0, 7, None, 1.0, I8),
     "FS_THR_VALUE": (975, 910, 1100, None, 1.0, I16),
+    "FS_OPTIONS": (16, 0, 63, None, 1.0, I32),
+    "THR_DZ": (100, 0, 300, None, 1.0, I16),
+    "PILOT_SPEED_UP": (250, 50, 500, None, 1.0, I16),
+    "PILOT_SPEED_DN": (0, 0, 500, None, 1.0, I16),
+    "LOIT_SPEED": (1250.0, 20.0, 3500.0),
     "FS_GCS_ENABLE": (0, 0, 7, None, 1.0, I8),
     "FS_EKF_ACTION": (1, 1, 3, None, 1.0, I8),
     "FRAME_CLASS": (1, 0, 15, None, 1.0, I8),
