@@ -368,7 +368,9 @@ class Autopilot:
         self.log_transfer.tick()
         self.shell.tick()
         self.modes.timing_rules()
-        self.kinematics.step(dt, self.modes.velocity_target, self.modes.yaw_rate_command)
+        self.kinematics.step(
+            dt, self.modes.velocity_target, self.modes.yaw_rate_command, self.modes.attitude_command
+        )
         self.fence.check()
         if self.battery.step(dt) and self.in_air:
             self.modes.set_mode(M.land_mode(self.flavour), "battery_critical")

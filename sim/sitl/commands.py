@@ -10,7 +10,7 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim.sitl import intervals
+from sim.sitl import attitude_target, intervals
 from sim.sitl import modes as M
 from sim.sitl.kinematics import VehicleState
 from sim.sitl.mission_protocol import MissionProtocol
@@ -39,6 +39,10 @@ SETPOINT_FRAMES = (
     FRAME_BODY_FRD,
 )
 FORCE_DISARM = 21196.0
+_TARGET_MSG_IDS = (
+    mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+    mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+)
 
 # Errors a handler may raise on hostile input; never crash, count instead.
 HANDLER_ERRORS = (ValueError, TypeError, OverflowError, AttributeError, KeyError, IndexError)
@@ -84,6 +88,7 @@ class CommandHandler:
             mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
             mavlink.MAVLINK_MSG_ID_PING: self._on_ping,
             mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL: self._on_manual_control,
+            mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_attitude_target,
         }
         if not self.px4:  # PX4 does not handle the deprecated REQUEST_DATA_STREAM
             self._handlers[mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM] = self._on_request_data_stream
@@ -117,7 +122,7 @@ class CommandHandler:
         """Vehicle time (ms) a client message echoes, if any (for lockstep), never beyond now."""
         mid = msg.get_msgId()
         now_ms = self.clock.time_boot_ms
-        if mid == mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+        if mid in _TARGET_MSG_IDS:
             if msg.target_system not in (0, SYSID) or msg.target_component not in (0, COMPID):
                 return None  # not for us: ignored by the vehicle, so not a clock echo either
             t = int(msg.time_boot_ms)
@@ -347,6 +352,26 @@ class CommandHandler:
         self.machine.accept_setpoint(Setpoint(tuple(px), tuple(vx), yaw, yaw_rate, self.clock.t_us))
         out.count("rx_setpoint")
         self._echo(msg.time_boot_ms)
+
+    def _on_attitude_target(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        if not self.px4 and self.machine.mode is not Mode.GUIDED:
+            self.out.count("rx_attitude_not_guided")  # GCS_MAVLINK_Copter: in_guided_mode only
+            return
+        pr = self.params
+        opts = int(pr["GUID_OPTIONS"]) if "GUID_OPTIONS" in pr else 0
+        at, outcome = attitude_target.decode(
+            msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, self.clock.t_us
+        )
+        self.out.count(f"rx_attitude_target_{outcome}")
+        if outcome == "stop":
+            # ArduCopter mode_guided.init(true): the input is refused by stopping (hold here).
+            here = Setpoint(tuple(self.s.pos), (None,) * 3, None, None, self.clock.t_us)
+            self.machine.accept_setpoint(here)
+        if at is not None:
+            self.machine.accept_attitude(at)
+            self._echo(msg.time_boot_ms)
 
     def _on_manual_control(self, msg) -> None:
         ok = self.machine.manual.handle(msg)

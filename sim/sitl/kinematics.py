@@ -12,10 +12,15 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from sim.sitl.attitude_target import AttitudeTarget, horizontal_accel_m_s2
 from sim.sitl.outputs import Outputs, SimClock
 from sim.sitl.params import ParamTable
 
 GRAVITY_M_S2 = 9.80665
+# Hover thrust (fraction of full) an attitude target's thrust is measured against in the
+# ideal_lag model, which has no thrust: PX4 MPC_THR_HOVER's default, ArduPilot
+# MOT_THST_HOVER's default.
+IDEAL_LAG_HOVER_THRUST = {"px4": 0.5, "ardupilot": 0.35}
 
 
 @dataclass
@@ -45,23 +50,32 @@ class VehicleState:
 
 
 class Kinematics:
-    def __init__(self, state: VehicleState, params: ParamTable, clock: SimClock, out: Outputs) -> None:
+    def __init__(
+        self, state: VehicleState, params: ParamTable, clock: SimClock, out: Outputs, flavour: str = "px4"
+    ) -> None:
         self.s = state
         self.params = params
         self.clock = clock
         self.out = out
+        self.hover_thrust = IDEAL_LAG_HOVER_THRUST[flavour]
 
     def step(
         self,
         dt: float,
         velocity_target: Callable[[], tuple[float, float, float]],
         yaw_rate_command: Callable[[], float],
+        attitude_command: Callable[[], AttitudeTarget | None] | None = None,
     ) -> None:
         """Advance ``dt`` s. The commands are asked for only while armed (they may change
-        the mode: a take-off that reached its altitude), the yaw after the velocity."""
+        the mode: a take-off that reached its altitude), the yaw after the velocity; an
+        attitude target, when there is one, replaces the velocity target."""
         st = self.s
         v = st.vel
         pr = self.params
+        at = attitude_command() if (attitude_command is not None and st.armed) else None
+        if at is not None:
+            self._fly_attitude(dt, at, yaw_rate_command)
+            return
         if not st.armed:
             st.acc = [0.0, 0.0, 0.0]
             if st.on_ground:
@@ -103,6 +117,40 @@ class Kinematics:
             v[2] += a[2] * dt
             st.acc = a
             self._yaw(dt, yaw_rate_command())
+        self._advance(dt)
+
+    def _fly_attitude(self, dt: float, at: AttitudeTarget, yaw_rate_command: Callable[[], float]) -> None:
+        """ideal_lag under an attitude target: the tilt is flown at once; with a thrust, the
+        acceleration is g x thrust / hover thrust along the thrust direction, minus g; with a
+        climb rate, g tan(tilt) horizontally and the first-order lag vertically. The model's
+        limits stay: horizontal acceleration within max_accel, speeds within its maxima."""
+        st = self.s
+        v = st.vel
+        pr = self.params
+        g = GRAVITY_M_S2
+        d = at.thrust_dir_ned
+        if at.thrust is None:
+            an, ae = horizontal_accel_m_s2(d, g)
+            td = max(-pr.max_climb_m_s, min(-at.climb_m_s, pr.max_descent_m_s))
+            ad = (td - v[2]) * (1.0 - math.exp(-dt / pr.velocity_tau_s)) / dt
+        else:
+            f = g * at.thrust / self.hover_thrust
+            an, ae, ad = f * d[0], f * d[1], f * d[2] + g
+        h = math.hypot(an, ae)
+        if h > pr.max_accel_m_s2:
+            an, ae = an * pr.max_accel_m_s2 / h, ae * pr.max_accel_m_s2 / h
+        self._yaw(dt, yaw_rate_command())
+        if st.on_ground and ad >= 0:
+            st.vel = [0.0, 0.0, 0.0]
+            st.acc = [0.0, 0.0, 0.0]
+            return
+        v[0] += an * dt
+        v[1] += ae * dt
+        v[2] = max(-pr.max_climb_m_s, min(v[2] + ad * dt, pr.max_descent_m_s))
+        hs = math.hypot(v[0], v[1])
+        if hs > pr.max_speed_m_s:
+            v[0], v[1] = v[0] * pr.max_speed_m_s / hs, v[1] * pr.max_speed_m_s / hs
+        st.acc = [an, ae, ad]
         self._advance(dt)
 
     def _advance(self, dt: float) -> None:

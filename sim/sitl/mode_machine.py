@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl import modes as M
+from sim.sitl.attitude_target import AttitudeTarget, levelled
 from sim.sitl.kinematics import VehicleState
 from sim.sitl.manual_control import ManualControl
 from sim.sitl.mission_flight import MissionFlight
@@ -83,6 +84,8 @@ class ModeMachine:
         self.takeoff_ne = (state.pos[0], state.pos[1])
         self.guided_takeoff = False
         self.setpoint: Setpoint | None = None
+        # SET_ATTITUDE_TARGET in force (replaces the setpoint; either clears the other).
+        self.attitude: AttitudeTarget | None = None
         self.last_sp_us: int | None = None
         self.guided_timed_out = False
         # The mission flown in AUTO.MISSION / AUTO (set by the autopilot; None: no missions).
@@ -132,6 +135,7 @@ class ModeMachine:
         if beh is Behaviour.GUIDED:
             # Entering GUIDED: hold here until a target arrives.
             self.setpoint = None
+            self.attitude = None
             self.guided_timed_out = False
         self.out.event("mode_change", **{"from": old.label, "to": mode.label, "cause": cause})
         self.out.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {mode.label}")
@@ -215,9 +219,29 @@ class ModeMachine:
             self.setpoint = None
         self.out.event("takeoff", alt_m=alt_m)
 
-    def accept_setpoint(self, sp: Setpoint) -> None:
+    def accept_attitude(self, at: AttitudeTarget) -> None:
+        """An attitude target: counts as the offboard signal, as a setpoint does."""
+        self.accept_setpoint(None, at.t_us)
+        self.attitude = at
+
+    def attitude_command(self) -> AttitudeTarget | None:
+        """The attitude target the vehicle flies now (OFFBOARD / GUIDED), if any; ArduPilot
+        levels it and stops climbing after GUID_TIMEOUT (ModeGuided::angle_control_run)."""
+        at = self.attitude
+        if at is None or self.behaviour not in _STEERED:
+            return None
+        if not self.px4 and self.clock.t_us - at.t_us > self.params["GUID_TIMEOUT"] * 1e6:
+            if not self.guided_timed_out:
+                self.guided_timed_out = True
+                timeout_s = self.params["GUID_TIMEOUT"]
+                self.out.event("guided_timeout", last_setpoint_t_s=at.t_us * 1e-6, timeout_s=timeout_s)
+            return levelled(at)
+        return at
+
+    def accept_setpoint(self, sp: Setpoint | None, t_us: int | None = None) -> None:
+        self.attitude = None
         self.setpoint = sp
-        self.last_sp_us = sp.t_us
+        self.last_sp_us = sp.t_us if sp is not None else t_us
         self.guided_timed_out = False
         if not self.px4 and self.guided_takeoff:
             self.guided_takeoff = False  # ArduPilot: a new target ends the guided take-off
@@ -437,6 +461,9 @@ class ModeMachine:
         sp = self.setpoint
         if self.manual.flies(self.mode):
             return self.manual.yaw_rate()
+        at = self.attitude_command()
+        if at is not None:
+            return ((at.yaw_rad - self.s.yaw_rad + math.pi) % (2 * math.pi) - math.pi) / 0.3
         if self.guided_timed_out and self.behaviour is Behaviour.GUIDED:
             return 0.0  # ArduCopter velaccel_control_run: rate yaw goes to HOLD on the timeout
         if self.behaviour in _STEERED and sp is not None:

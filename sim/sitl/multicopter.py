@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 
 from sim.plume import fluctuation_hold_s
+from sim.sitl.attitude_target import AttitudeTarget
 from sim.sitl.kinematics import GRAVITY_M_S2, Kinematics, VehicleState
 from sim.sitl.modes import PX4
 from sim.sitl.outputs import Outputs, SimClock
@@ -159,7 +160,7 @@ class Multicopter(Kinematics):
         scenario: Scenario,
         air: Callable[[], tuple[float, float]],
     ) -> None:
-        super().__init__(state, params, clock, out)
+        super().__init__(state, params, clock, out, flavour)
         self.flavour = flavour
         v = scenario.vehicle
         self.mass_kg = v.mass_kg
@@ -179,6 +180,7 @@ class Multicopter(Kinematics):
         # Thrust direction (unit, NED, pointing where the thrust pushes: up when level).
         self.body = [0.0, 0.0, -1.0]
         self.controlling = True
+        self._attitude_flown = False  # the controller is reset when velocity control resumes
 
     def _reset_control(self) -> None:
         st = self.s
@@ -205,10 +207,15 @@ class Multicopter(Kinematics):
         dt: float,
         velocity_target: Callable[[], tuple[float, float, float]],
         yaw_rate_command: Callable[[], float],
+        attitude_command: Callable[[], AttitudeTarget | None] | None = None,
     ) -> None:
         st = self.s
         v = st.vel
         wn, we = self.air()
+        at = attitude_command() if (attitude_command is not None and st.armed) else None
+        if self._attitude_flown and at is None:
+            self._reset_control()
+        self._attitude_flown = at is not None
         if not st.armed:
             self._reset_control()
             self.body = [0.0, 0.0, -1.0]
@@ -223,8 +230,8 @@ class Multicopter(Kinematics):
             d = self._drag(wn, we)
             a = [d[0], d[1], d[2] + GRAVITY_M_S2]
         else:
-            tgt = velocity_target()
-            if st.on_ground and tgt[2] >= 0:
+            tgt = (0.0, 0.0, -at.climb_m_s) if at is not None else velocity_target()
+            if st.on_ground and tgt[2] >= 0 and (at is None or at.thrust is None):
                 # Sitting on the ground: no sliding, no thrust (land detector: landed).
                 st.vel = [0.0, 0.0, 0.0]
                 st.acc = [0.0, 0.0, 0.0]
@@ -234,7 +241,9 @@ class Multicopter(Kinematics):
                 self._reset_control()
                 self._yaw(dt, yaw_rate_command())
                 return
-            if not self.controlling:
+            if at is not None:
+                thr = self._attitude_thrust(dt, at)
+            elif not self.controlling:
                 # Controller off: level, hover thrust (what the air does to an uncontrolled hover).
                 thr = [0.0, 0.0, -self.mass_kg * GRAVITY_M_S2 / self.max_thrust_n]
             elif isinstance(self.ctrl, PX4VelocityControl):
@@ -263,6 +272,23 @@ class Multicopter(Kinematics):
         st.acc = a
         self._advance(dt)
 
+    def _attitude_thrust(self, dt: float, at: AttitudeTarget) -> list[float]:
+        """The thrust vector (units of full thrust) an attitude target commands: its thrust
+        along its direction; with a climb rate (ArduPilot's default), the vertical
+        controller's thrust on the climb rate, along the commanded direction."""
+        d = at.thrust_dir_ned
+        if at.thrust is not None:
+            return [d[0] * at.thrust, d[1] * at.thrust, d[2] * at.thrust]
+        st = self.s
+        v = st.vel
+        tgt = (v[0], v[1], -at.climb_m_s)  # no horizontal error: only the vertical loop acts
+        if isinstance(self.ctrl, PX4VelocityControl):
+            z = self.ctrl.update(dt, tgt, v, st.acc)[2]
+        else:
+            z = self.ctrl.update(dt, tgt, st.pos, v, st.acc)[2]
+        k = min(z / d[2], 1.0) if d[2] < -0.05 else 1.0
+        return [d[0] * k, d[1] * k, d[2] * k]
+
 
 def build_vehicle_model(
     flavour: str,
@@ -276,7 +302,7 @@ def build_vehicle_model(
 ) -> Kinematics:
     """The vehicle model the scenario names (``vehicle.model``)."""
     if scenario.vehicle.model == "ideal_lag":
-        return Kinematics(state, params, clock, out)
+        return Kinematics(state, params, clock, out, flavour)
     rng = stream(seed, Stream.VEHICLE_AIR)
     air = AirAtVehicle(scenario, world, clock, rng, state)
     model = Multicopter(state, params, clock, out, flavour, scenario, air.now)

@@ -307,6 +307,7 @@ _ARDUPILOT_STORED: dict[str, tuple] = {
     "PILOT_SPEED_UP": (250, 50, 500, None, 1.0, I16),
     "PILOT_SPEED_DN": (0, 0, 500, None, 1.0, I16),
     "LOIT_SPEED": (1250.0, 20.0, 3500.0),
+    "GUID_OPTIONS": (0, 0, 255, None, 1.0, I32),
     "FS_GCS_ENABLE": (0, 0, 7, None, 1.0, I8),
     "FS_EKF_ACTION": (1, 1, 3, None, 1.0, I8),
     "FRAME_CLASS": (1, 0, 15, None, 1.0, I8),
