@@ -367,6 +367,7 @@ class Autopilot:
         self.mission.tick()
         self.log_transfer.tick()
         self.shell.tick()
+        self.commands.calibration.tick()
         self.modes.timing_rules()
         self.kinematics.step(
             dt, self.modes.velocity_target, self.modes.yaw_rate_command, self.modes.attitude_command

@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl import attitude_target, intervals
 from sim.sitl import modes as M
+from sim.sitl.calibration import Calibration
 from sim.sitl.kinematics import VehicleState
 from sim.sitl.mission_protocol import MissionProtocol
 from sim.sitl.mode_machine import ACCEPTED, DENIED, FAILED, TEMP_REJECTED, UNSUPPORTED, ModeMachine, Setpoint
@@ -75,6 +76,7 @@ class CommandHandler:
         self.clock = clock
         self.out = out
         self.nav = NavCommands(flavour, scenario, state, machine, telemetry, mission)
+        self.calibration = Calibration(flavour, out, clock, state)
         self.last_echo_ms: int | None = None  # newest vehicle time_boot_ms the client echoed
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -192,6 +194,8 @@ class CommandHandler:
             res = intervals.set_message_interval(self.tm, p[0], p[1])
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             res = intervals.get_message_interval(self.tm, self.out, p[0])
+        elif cmd == mavlink.MAV_CMD_PREFLIGHT_CALIBRATION:
+            res = self.calibration.command(p)
         elif cmd in self.nav.commands:
             res = self.nav.command(msg, cmd, p)
         self.out.ack(msg, cmd, res)
