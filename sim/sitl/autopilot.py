@@ -30,6 +30,7 @@ from sim.sitl import param_pack
 from sim.sitl.battery import Battery
 from sim.sitl.commands import CommandHandler
 from sim.sitl.estimators import OdourSensor, WindEstimator
+from sim.sitl.failure_injection import FailureInjection
 from sim.sitl.fence import Fence
 from sim.sitl.flight_log import LOG_NAME, FlightLog
 from sim.sitl.ftp import Ftp
@@ -176,6 +177,10 @@ class Autopilot:
             self.mission,
             (self.ftp, self.log_transfer, self.shell),
         )
+        self.failures = FailureInjection(
+            flavour, self.params, self.out, self.clock, self.modes, self.telemetry
+        )
+        self.commands.failures = self.failures
         self.takeover_done = False
         self.link_was_up = True
         self._truth_period_us = int(round(1e6 / scenario.truth_rate_hz))
@@ -368,6 +373,7 @@ class Autopilot:
         self.log_transfer.tick()
         self.shell.tick()
         self.commands.calibration.tick()
+        self.failures.tick()
         self.modes.timing_rules()
         self.kinematics.step(
             dt, self.modes.velocity_target, self.modes.yaw_rate_command, self.modes.attitude_command

@@ -77,6 +77,7 @@ class CommandHandler:
         self.out = out
         self.nav = NavCommands(flavour, scenario, state, machine, telemetry, mission)
         self.calibration = Calibration(flavour, out, clock, state)
+        self.failures = None  # the autopilot's FailureInjection (MAV_CMD_INJECT_FAILURE)
         self.last_echo_ms: int | None = None  # newest vehicle time_boot_ms the client echoed
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -194,6 +195,8 @@ class CommandHandler:
             res = intervals.set_message_interval(self.tm, p[0], p[1])
         elif cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             res = intervals.get_message_interval(self.tm, self.out, p[0])
+        elif cmd == mavlink.MAV_CMD_INJECT_FAILURE and self.failures is not None:
+            res = self.failures.command(p)
         elif cmd == mavlink.MAV_CMD_PREFLIGHT_CALIBRATION:
             res = self.calibration.command(p)
         elif cmd in self.nav.commands:

@@ -94,6 +94,9 @@ class ModeMachine:
         self.on_armed: Callable[[], None] = lambda: None
         # MANUAL_CONTROL: the virtual stick and the RC-loss rule.
         self.manual = ManualControl(flavour, self)
+        # The estimator's position (failure injection) and the blind descent without it.
+        self.position_valid: Callable[[], bool] = lambda: True
+        self.blind_descent: Callable[[], AttitudeTarget | None] = lambda: None
 
     @property
     def behaviour(self) -> Behaviour:
@@ -161,6 +164,8 @@ class ModeMachine:
             return TEMP_REJECTED
         if beh is Behaviour.MISSION and not self._mission_startable():
             return refused
+        if not self.position_valid() and mode not in M.PX4_MANUAL_CONTROL_MODES:
+            return refused  # the mode cannot run without a position (mode_requirements)
         if mode is Mode.AUTO_TAKEOFF:
             # Allowed while disarmed too (PX4 UserModeIntention::change); it flies once armed.
             self.start_takeoff(self.params["MIS_TAKEOFF_ALT"])
@@ -229,7 +234,7 @@ class ModeMachine:
         levels it and stops climbing after GUID_TIMEOUT (ModeGuided::angle_control_run)."""
         at = self.attitude
         if at is None or self.behaviour not in _STEERED:
-            return None
+            return self.blind_descent()
         if not self.px4 and self.clock.t_us - at.t_us > self.params["GUID_TIMEOUT"] * 1e6:
             if not self.guided_timed_out:
                 self.guided_timed_out = True

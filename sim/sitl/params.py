@@ -263,6 +263,7 @@ _PX4_STORED: dict[str, tuple] = {
     "MAV_TYPE": (2, 0, 22, None, 1.0, I32),
     "SYS_AUTOSTART": (4001, 0, 9999999, None, 1.0, I32),
     "SYS_FAILURE_EN": (1, 0, 1, None, 1.0, I32),
+    "EKF2_NOAID_TOUT": (5000000, 500000, 10000000, None, 1.0, I32),
     "COM_RC_LOSS_T": (0.5, 0.0, 35.0),
     "COM_RCL_EXCEPT": (0, 0, 31, None, 1.0, I32),
     "COM_FAIL_ACT_T": (5.0, 0.0, 25.0),

@@ -1,0 +1,123 @@
+"""MAV_CMD_INJECT_FAILURE (PX4, SYS_FAILURE_EN): the GPS switched off and on, and what
+losing it does to the vehicle's position estimate, telemetry and mode.
+
+PX4 (``MavlinkReceiver::handle_message_command_both``): refused (DENIED) unless
+SYS_FAILURE_EN is 1; otherwise the command goes to the module that handles its unit, which
+answers (``SimulatorMavlink::check_failure_injections`` for the simulated sensors,
+``FailureInjector::update`` for motors). GPS off: no GPS data; the estimator dead-reckons
+for EKF2_NOAID_TOUT, then its position is invalid: no LOCAL_POSITION_NED /
+GLOBAL_POSITION_INT, and a vehicle flying a mode that needs a position descends blind (PX4's
+Descend, reported as AUTO.LAND) or, in POSCTL, falls back to ALTCTL. ArduPilot has no
+handler: UNSUPPORTED. Sources and deviations: sim/sitl/CONTRACT.md "Failure injection".
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim.sitl.attitude_target import LEVEL, AttitudeTarget
+from sim.sitl.modes import Mode
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+GPS = mavlink.FAILURE_UNIT_SENSOR_GPS
+TYPE_OK, TYPE_OFF = mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF
+# Units SimulatorMavlink / FailureInjector handle in PX4 SITL, which this SITL does not model.
+_PX4_HANDLED_NOT_MODELLED = frozenset(
+    {
+        mavlink.FAILURE_UNIT_SENSOR_GYRO,
+        mavlink.FAILURE_UNIT_SENSOR_ACCEL,
+        mavlink.FAILURE_UNIT_SENSOR_MAG,
+        mavlink.FAILURE_UNIT_SENSOR_BARO,
+        mavlink.FAILURE_UNIT_SENSOR_VIO,
+        mavlink.FAILURE_UNIT_SENSOR_AIRSPEED,
+        mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
+    }
+)
+# Modes that fly without a position estimate (PX4 mode_requirements: no local position).
+_NO_POSITION_NEEDED = frozenset({Mode.MANUAL, Mode.ALTCTL, Mode.STABILIZED})
+POSITION_STREAMS = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
+
+
+class FailureInjection:
+    def __init__(self, flavour: str, params, out, clock, machine, telemetry) -> None:
+        self.px4 = flavour == "px4"
+        self.params = params
+        self.out = out
+        self.clock = clock
+        self.m = machine
+        self.gps_off_since_us: int | None = None
+        self.blind = False  # descending without a position (PX4 Descend)
+        for name in (*POSITION_STREAMS, "GPS_RAW_INT"):
+            if name in telemetry.builders:
+                telemetry.builders[name] = self._gated(name, telemetry.builders[name])
+        machine.position_valid = lambda: self.position_valid
+        machine.blind_descent = self.descent_command
+
+    @property
+    def position_valid(self) -> bool:
+        """The estimator's position: valid until EKF2_NOAID_TOUT after the GPS went off."""
+        t0 = self.gps_off_since_us
+        return t0 is None or self.clock.t_us < t0 + self.params["EKF2_NOAID_TOUT"]
+
+    def _gated(self, name: str, builder):
+        def build():
+            if name == "GPS_RAW_INT" and self.gps_off_since_us is not None:
+                return None  # no GPS data: the stream has nothing new to send
+            if name in POSITION_STREAMS and not self.position_valid:
+                return None
+            return builder()
+
+        return build
+
+    def command(self, p: tuple) -> int:
+        if not self.px4:
+            return UNSUPPORTED  # GCS_MAVLINK::handle_command_int_packet has no INJECT_FAILURE
+        if int(self.params["SYS_FAILURE_EN"]) != 1:
+            return DENIED
+        if not all(v == v and abs(v) < 1e6 for v in p[:3]):
+            return UNSUPPORTED
+        unit, ftype = int(p[0] + 0.5), int(p[1] + 0.5)
+        if unit == GPS and ftype in (TYPE_OFF, TYPE_OK):
+            self._gps(ftype == TYPE_OFF)
+            return ACCEPTED
+        # GPS stuck/wrong/...: the simulator handles the unit but not the type. The other
+        # sensor and motor units PX4 SITL accepts are not modelled here; units no PX4 module
+        # handles get no answer from PX4 (answered here so clients do not time out).
+        return UNSUPPORTED
+
+    def _gps(self, off: bool) -> None:
+        if off and self.gps_off_since_us is None:
+            self.gps_off_since_us = self.clock.t_us
+            self.out.event("failure_injected", unit="gps", type="off")
+        elif not off and self.gps_off_since_us is not None:
+            self.gps_off_since_us = None
+            self.blind = False
+            self.out.event("failure_injected", unit="gps", type="ok")
+
+    def tick(self) -> None:
+        """Position lost in the air: the failsafe once, when the estimate goes invalid."""
+        m = self.m
+        st = m.s
+        if self.position_valid or self.blind or not st.armed or st.on_ground:
+            return
+        mode = m.mode
+        if mode in _NO_POSITION_NEEDED:
+            return
+        self.blind = True
+        self.out.event("position_loss_failsafe", mode=mode.label)
+        if mode is Mode.POSCTL:
+            # Failsafe::checkModeFallback: PosCtrl -> AltCtrl.
+            target = Mode.ALTCTL
+        else:
+            target = Mode.AUTO_LAND  # Descend: PX4 reports it as AUTO.LAND
+        m.out.statustext(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated")  # FailsafeBase::notifyUser
+        m.set_mode(target, "position_loss")
+
+    def descent_command(self) -> AttitudeTarget | None:
+        """Descend: level, MPC_LAND_SPEED down, no horizontal control (drifts with the air)."""
+        m = self.m
+        if not self.blind or m.mode is not Mode.AUTO_LAND:
+            return None
+        return AttitudeTarget(LEVEL, m.s.yaw_rad, None, -m.params.land_speed_m_s, self.clock.t_us)
