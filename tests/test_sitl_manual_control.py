@@ -5,10 +5,11 @@ modes and the RC-loss rules, each flavour as its source has it (sim/sitl/CONTRAC
 from __future__ import annotations
 
 import math
+import signal
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_util import Harness, scenario
+from sitl_util import Harness, UdpClient, px4_mode, read_truth, scenario
 
 from sim.sitl import VehicleParams
 
@@ -170,3 +171,40 @@ def test_bad_manual_control_is_ignored_and_counted(flavour):
     h.send(h.cli.manual_control_encode(7, 0, 0, 500, 0, 0))  # another system
     assert h.ap.counters.get("rx_manual_control_ignored") == 2
     assert not h.ap.modes.manual.seen
+
+
+def test_px4_stick_over_udp_flies_posctl_and_its_loss_returns(tmp_path):
+    """The wire path: MANUAL_CONTROL from a pymavlink client to the SITL process (speed 1)."""
+    truth = tmp_path / "truth.jsonl"
+    c = UdpClient()
+    try:
+        c.start("--speed", "1", "--truth", str(truth), tmp_path=tmp_path)
+        c.connect()
+
+        def stick(seconds: float, x: int = 0) -> None:
+            t_end = c.vehicle_ms + seconds * 1000
+            while c.vehicle_ms < t_end:
+                c.send(c.packer.mav.manual_control_encode(1, x, 0, 500, 0, 0))
+                c.pump(0.02)
+
+        def ready() -> bool:
+            ss = c.last.get("SYS_STATUS")
+            return bool(ss and ss.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+
+        c.wait(ready, 20, "pre-arm")
+        assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACCEPTED
+        assert c.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 2.0) == ACCEPTED
+        c.wait(lambda: c.heartbeat_mode() == px4_mode(4, 3) and -c.position().z > 1.8, 30, "hold")
+        stick(0.5)
+        assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == ACCEPTED
+        stick(3.0, x=200)
+        p = c.position()
+        assert math.hypot(p.vx, p.vy) == pytest.approx(2.0, abs=0.1)
+        c.wait(lambda: c.heartbeat_mode() == px4_mode(4, 3), 10, "Hold after RC loss")
+        c.wait(lambda: c.heartbeat_mode() == px4_mode(4, 5), 15, "RTL after COM_FAIL_ACT_T")
+        c.proc.send_signal(signal.SIGINT)
+        assert c.proc.wait(timeout=20) == 0
+        (ev,) = [r for r in read_truth(truth) if r.get("event") == "rc_loss_failsafe"]
+        assert ev["action"] == 2 and ev["timeout_s"] == 0.5
+    finally:
+        c.close()
