@@ -47,6 +47,8 @@ def test_px4_gps_off_in_offboard_loses_the_position_after_noaid_tout_and_descend
     assert _last(h, "GLOBAL_POSITION_INT") <= t_loss
     # No position: the modes that need one are refused.
     assert h.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    h.send(h.cli.manual_control_encode(1, 0, 0, 500, 0, 0))  # a stick: POSCTL still needs a position
+    assert h.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 3) == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
     assert h.run_until(lambda: not h.ap.armed, 15.0)  # lands and disarms
     assert [e["mode"] for e in h.events("position_loss_failsafe")] == ["OFFBOARD"]
     assert h.command(INJECT, GPS, OK) == ACCEPTED

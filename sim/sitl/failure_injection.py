@@ -16,7 +16,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl.attitude_target import LEVEL, AttitudeTarget
-from sim.sitl.modes import Mode
+from sim.sitl.modes import PX4_NO_POSITION_MODES, Mode
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
@@ -35,8 +35,6 @@ _PX4_HANDLED_NOT_MODELLED = frozenset(
         mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
     }
 )
-# Modes that fly without a position estimate (PX4 mode_requirements: no local position).
-_NO_POSITION_NEEDED = frozenset({Mode.MANUAL, Mode.ALTCTL, Mode.STABILIZED})
 POSITION_STREAMS = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 
 
@@ -103,7 +101,7 @@ class FailureInjection:
         if self.position_valid or self.blind or not st.armed or st.on_ground:
             return
         mode = m.mode
-        if mode in _NO_POSITION_NEEDED:
+        if mode in PX4_NO_POSITION_MODES:
             return
         self.blind = True
         self.out.event("position_loss_failsafe", mode=mode.label)

@@ -191,6 +191,8 @@ class ManualControl:
         m = self.m
         if self.lost_at_arming or self._excepted(m.mode):
             return
+        if m.blind_descent() is not None:
+            return  # a Descend failsafe is in force: it outranks every RC-loss action
         self.failsafe = True
         act = int(m.params["NAV_RCL_ACT"])
         m.out.event("rc_loss_failsafe", action=act, timeout_s=self.timeout_s)

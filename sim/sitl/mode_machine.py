@@ -164,7 +164,7 @@ class ModeMachine:
             return TEMP_REJECTED
         if beh is Behaviour.MISSION and not self._mission_startable():
             return refused
-        if not self.position_valid() and mode not in M.PX4_MANUAL_CONTROL_MODES:
+        if not self.position_valid() and mode not in M.PX4_NO_POSITION_MODES:
             return refused  # the mode cannot run without a position (mode_requirements)
         if mode is Mode.AUTO_TAKEOFF:
             # Allowed while disarmed too (PX4 UserModeIntention::change); it flies once armed.

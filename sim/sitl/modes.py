@@ -95,6 +95,8 @@ class Mode(Enum):
 # PX4 modes that need manual control (ModeUtil/mode_requirements.cpp mode_req_manual_control):
 # refused by command without RC, as this SITL has none (an RC takeover fault may set them).
 PX4_MANUAL_CONTROL_MODES = frozenset({Mode.MANUAL, Mode.ALTCTL, Mode.POSCTL, Mode.STABILIZED})
+# PX4 modes that run without a position estimate (mode_requirements: no local position).
+PX4_NO_POSITION_MODES = frozenset({Mode.MANUAL, Mode.ALTCTL, Mode.STABILIZED})
 _POSITION_HOLDS = frozenset({Mode.AUTO_LOITER, Mode.LOITER, Mode.POSCTL, Mode.POSHOLD, Mode.BRAKE})
 _PX4_MODES = [m for m in Mode if m.flavour == PX4]
 # PX4 main modes Commander knows (px4_custom_mode.h): MANUAL ALTCTL POSCTL AUTO ACRO OFFBOARD
