@@ -4,6 +4,7 @@ modes and the RC-loss rules, each flavour as its source has it (sim/sitl/CONTRAC
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 
@@ -171,6 +172,27 @@ def test_bad_manual_control_is_ignored_and_counted(flavour):
     h.send(h.cli.manual_control_encode(7, 0, 0, 500, 0, 0))  # another system
     assert h.ap.counters.get("rx_manual_control_ignored") == 2
     assert not h.ap.modes.manual.seen
+
+
+@pytest.mark.parametrize("flavour, mode, max_tilt_deg", [("px4", 2, 35.0), ("ardupilot", 2, 30.0)])
+def test_multicopter_altitude_modes_fly_the_stick_as_tilt_and_level_when_centred(flavour, mode, max_tilt_deg):
+    """ALTCTL / ALT_HOLD on the multicopter: stick x MPC_MAN_TILT_MAX / ANGLE_MAX of tilt."""
+    sc = _fast_scenario()
+    sc = dataclasses.replace(sc, vehicle=dataclasses.replace(sc.vehicle, model="multicopter"))
+    h = Harness(sc, flavour)
+    h.arm_and_takeoff()
+    _fly_stick(h, 0.5)
+    assert _mode(h, mode) == ACCEPTED
+    yaw = h.ap.yaw_rad
+    v0 = list(h.ap.vel)
+    _fly_stick(h, 2.0, (200, 0, 500, 0))
+    assert h.ap.vehicle.tilt_rad == pytest.approx(math.radians(0.2 * max_tilt_deg), abs=0.01)
+    ahead = (h.ap.vel[0] - v0[0]) * math.cos(yaw) + (h.ap.vel[1] - v0[1]) * math.sin(yaw)
+    assert ahead > 1.0  # accelerating forward, not holding a velocity
+    d0 = h.ap.pos[2]
+    _fly_stick(h, 3.0)
+    assert h.ap.vehicle.tilt_rad < 0.01  # centred: level
+    assert abs(h.ap.pos[2] - d0) < 0.2  # the climb rate 0 holds the height
 
 
 def test_px4_stick_over_udp_flies_posctl_and_its_loss_returns(tmp_path):

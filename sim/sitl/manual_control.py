@@ -16,6 +16,7 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sim.sitl.attitude_target import AttitudeTarget
 from sim.sitl.modes import Behaviour, Mode
 
 # Modes whose sticks command a velocity (position hold when centred), and those whose
@@ -25,6 +26,9 @@ PX4_ALTITUDE_STICK = frozenset({Mode.ALTCTL, Mode.MANUAL, Mode.STABILIZED})
 APM_POSITION_STICK = frozenset({Mode.LOITER, Mode.POSHOLD})
 APM_ALTITUDE_STICK = frozenset({Mode.ALT_HOLD, Mode.STABILIZE})
 STICK_MODES = PX4_POSITION_STICK | PX4_ALTITUDE_STICK | APM_POSITION_STICK | APM_ALTITUDE_STICK
+ALTITUDE_STICK = PX4_ALTITUDE_STICK | APM_ALTITUDE_STICK
+# ArduCopter ANGLE_MAX's default (cdeg), for a vehicle model without the parameter.
+APM_ANGLE_MAX_CDEG = 3000.0
 # ArduCopter config.h FS_RADIO_RC_OVERRIDE_TIMEOUT_MS: radio failsafe after this without an
 # RC override frame (MANUAL_CONTROL arrives as overrides).
 APM_OVERRIDE_TIMEOUT_S = 1.0
@@ -134,6 +138,35 @@ class ManualControl:
                 self.hold_d = p[2]
             vd = (self.hold_d - p[2]) / tau
         return vn, ve, vd
+
+    def attitude(self, mode: Mode) -> AttitudeTarget | None:
+        """The altitude modes on the multicopter model: roll/pitch stick -> tilt up to
+        MPC_MAN_TILT_MAX (PX4) / ANGLE_MAX (ArduPilot), the stick's length limited to 1;
+        the throttle a climb rate. None for the position modes and for ideal_lag, whose
+        velocity lag (no drag) keeps the zero horizontal velocity target instead."""
+        m = self.m
+        if mode not in ALTITUDE_STICK or m.scenario.vehicle.model != "multicopter":
+            return None
+        pr = m.params
+        if self.px4:
+            max_tilt = math.radians(pr["MPC_MAN_TILT_MAX"])
+            up = self.up
+            climb = up * (pr["MPC_Z_VEL_MAX_UP"] if up > 0 else pr["MPC_Z_VEL_MAX_DN"])
+        else:
+            cdeg = pr["ANGLE_MAX"] if "ANGLE_MAX" in pr else APM_ANGLE_MAX_CDEG
+            max_tilt = math.radians(cdeg / 100.0)
+            climb = self._apm_climb_rate_m_s()
+        f, r = self.forward, self.right
+        n = math.hypot(f, r)
+        if n > 1.0:
+            f, r = f / n, r / n
+        pitch, roll = -f * max_tilt, r * max_tilt  # forward stick: nose down
+        yaw = m.s.yaw_rad
+        # Body -z of R = Rz(yaw) Ry(pitch) Rx(roll), in NED.
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        d = (-(cy * sp * cr + sy * sr), -(sy * sp * cr - cy * sr), -(cp * cr))
+        return AttitudeTarget(d, yaw, None, climb, m.clock.t_us)
 
     def _apm_climb_rate_m_s(self) -> float:
         """Copter::get_pilot_desired_climb_rate: THR_DZ around mid stick (500), PILOT_SPEED_UP

@@ -232,6 +232,8 @@ class ModeMachine:
     def attitude_command(self) -> AttitudeTarget | None:
         """The attitude target the vehicle flies now (OFFBOARD / GUIDED), if any; ArduPilot
         levels it and stops climbing after GUID_TIMEOUT (ModeGuided::angle_control_run)."""
+        if self.manual.flies(self.mode):
+            return self.manual.attitude(self.mode)
         at = self.attitude
         if at is None or self.behaviour not in _STEERED:
             return self.blind_descent()

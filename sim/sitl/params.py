@@ -269,6 +269,7 @@ _PX4_STORED: dict[str, tuple] = {
     "COM_FAIL_ACT_T": (5.0, 0.0, 25.0),
     "MPC_VEL_MANUAL": (10.0, 3.0, 20.0),
     "MPC_MAN_Y_MAX": (150.0, 0.0, 400.0),
+    "MPC_MAN_TILT_MAX": (35.0, 1.0, 70.0),
     "COM_ARM_WO_GPS": (1, 0, 2, None, 1.0, I32),
     "COM_OBL_RC_ACT": (0, 0, 7, None, 1.0, I32),
     "NAV_RCL_ACT": (2, 0, 7, None, 1.0, I32),
