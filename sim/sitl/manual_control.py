@@ -66,15 +66,12 @@ class ManualControl:
         if msg.target not in (0, 1):
             return False
         x, y, z, r = msg.x, msg.y, msg.z, msg.r
-        if self.px4:
-            # PX4 drops an axis outside its range (math::isInRange); all four are needed here.
-            if not (abs(x) <= 1000 and abs(y) <= 1000 and 0 <= z <= 1000 and abs(r) <= 1000):
-                return False
-            self.up = z / 500.0 - 1.0
-        else:
-            if not (abs(x) <= 1000 and abs(y) <= 1000 and 0 <= z <= 1000 and abs(r) <= 1000):
-                return False
-            self.throttle_raw = float(z)
+        # PX4 drops an axis outside its range (math::isInRange; INT16_MAX marks an unused
+        # axis); the SITL needs all four, so such a message is dropped whole.
+        if not (abs(x) <= 1000 and abs(y) <= 1000 and 0 <= z <= 1000 and abs(r) <= 1000):
+            return False
+        self.up = z / 500.0 - 1.0
+        self.throttle_raw = float(z)
         self.forward, self.right, self.yaw = x / 1000.0, y / 1000.0, r / 1000.0
         regained = self.last_us is not None and not self.valid
         self.last_us = self.m.clock.t_us
@@ -184,8 +181,8 @@ class ManualControl:
         return 0.0
 
     def yaw_rate(self) -> float:
-        """PX4: yaw stick times MPC_MAN_Y_MAX (r positive = clockwise seen from above here,
-        as MANUAL_CONTROL's yaw maps to PX4's yaw setpoint sign). ArduPilot: not modelled (0)."""
+        """PX4: yaw stick times MPC_MAN_Y_MAX (positive r: yaw clockwise seen from above, the
+        sign PX4's yaw setpoint has). ArduPilot: not modelled (0)."""
         if not self.px4:
             return 0.0
         return self.yaw * math.radians(self.m.params["MPC_MAN_Y_MAX"])
