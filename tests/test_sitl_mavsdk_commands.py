@@ -1,0 +1,66 @@
+"""Interoperability: MAVSDK (the 4.x native binding) calibrates the gyro, injects failures
+and takes manual control of the SITL's PX4 flavour as it would of PX4: its calibration
+plugin parses the SITL's [cal] texts, its failure plugin gets PX4's answers, its manual
+control plugin's stick stream makes POSCTL available."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+from mavsdk.plugins.calibration import Calibration, CalibrationResult
+from mavsdk.plugins.failure import Failure, FailureError, FailureResult, FailureType, FailureUnit
+from mavsdk.plugins.manual_control import ManualControl, ManualControlError
+from mavsdk.plugins.param import Param
+from mavsdk_util import mavsdk_sitl
+
+
+def test_mavsdk_gyro_calibration_failure_injection_and_manual_control_on_px4(tmp_path):
+    with mavsdk_sitl(tmp_path, "--autopilot", "px4", "--speed", "2", "--seed", "5") as system:
+        # Calibration: MAVSDK turns the [cal] texts into progress and the final result.
+        got: list[tuple[CalibrationResult, float]] = []
+        done = threading.Event()
+
+        def on_cal(result, data, _ud):
+            got.append((result, data.progress if data.has_progress else float("nan")))
+            if result != CalibrationResult.NEXT:
+                done.set()
+
+        Calibration(system).calibrate_gyro_async(on_cal)
+        assert done.wait(30), f"no calibration result (got {got})"
+        assert got[-1][0] == CalibrationResult.SUCCESS, got
+        progress = [p for r, p in got if r == CalibrationResult.NEXT and p == p]
+        assert len(progress) >= 10 and progress == sorted(progress)
+
+        # Failure injection: GPS off/ok accepted, a baro failure unsupported here, and
+        # refused once SYS_FAILURE_EN is 0.
+        fail = Failure(system)
+        assert fail.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0) == FailureResult.SUCCESS
+        assert fail.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0) == FailureResult.SUCCESS
+        with pytest.raises(FailureError) as e:
+            fail.inject(FailureUnit.SENSOR_BARO, FailureType.OFF, 0)
+        assert e.value.result == FailureResult.UNSUPPORTED
+        Param(system).set_param_int("SYS_FAILURE_EN", 0)
+        with pytest.raises(FailureError) as e:
+            fail.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+        assert e.value.result == FailureResult.DENIED
+
+        # Manual control: POSCTL is refused without a stick, accepted while one streams.
+        mc = ManualControl(system)
+        with pytest.raises(ManualControlError):
+            mc.start_position_control()
+        stop = threading.Event()
+
+        def stick() -> None:
+            while not stop.is_set():
+                mc.set_manual_control_input(0.0, 0.0, 0.5, 0.0)
+                stop.wait(0.05)
+
+        t = threading.Thread(target=stick, daemon=True)
+        t.start()
+        try:
+            stop.wait(1.0)
+            mc.start_position_control()
+        finally:
+            stop.set()
+            t.join(5)
