@@ -5,13 +5,17 @@ control plugin's stick stream makes POSCTL available."""
 
 from __future__ import annotations
 
+import math
 import threading
 
 import pytest
+from mavsdk.plugins.action import Action
 from mavsdk.plugins.calibration import Calibration, CalibrationResult
 from mavsdk.plugins.failure import Failure, FailureError, FailureResult, FailureType, FailureUnit
 from mavsdk.plugins.manual_control import ManualControl, ManualControlError
+from mavsdk.plugins.offboard import Attitude, Offboard
 from mavsdk.plugins.param import Param
+from mavsdk.plugins.telemetry import FlightMode, Telemetry
 from mavsdk_util import mavsdk_sitl
 
 
@@ -64,3 +68,53 @@ def test_mavsdk_gyro_calibration_failure_injection_and_manual_control_on_px4(tmp
         finally:
             stop.set()
             t.join(5)
+
+
+class _Latest:
+    """The newest value of a MAVSDK subscription, and a wait for one satisfying ``pred``."""
+
+    def __init__(self) -> None:
+        self.value = None
+        self.cv = threading.Condition()
+
+    def __call__(self, value, _user_data=None) -> None:
+        with self.cv:
+            self.value = value
+            self.cv.notify_all()
+
+    def wait(self, pred, timeout_s: float, what: str):
+        with self.cv:
+            ok = self.cv.wait_for(lambda: self.value is not None and pred(self.value), timeout_s)
+        assert ok, f"timed out waiting for {what}; last value {self.value}"
+        return self.value
+
+
+def test_mavsdk_offboard_attitude_tilts_the_px4_flavour_forward(tmp_path):
+    with mavsdk_sitl(tmp_path, "--autopilot", "px4", "--speed", "3", "--seed", "6") as system:
+        tel, act, off = Telemetry(system), Action(system), Offboard(system)
+        health, pv, mode = _Latest(), _Latest(), _Latest()
+        tel.subscribe_health_all_ok(health)
+        tel.subscribe_position_velocity_ned(pv)
+        tel.subscribe_flight_mode(mode)
+        health.wait(bool, 20, "health all OK")
+        act.set_takeoff_altitude(2.0)
+        act.arm()
+        act.takeoff()
+        mode.wait(lambda v: v == FlightMode.HOLD and -pv.value.position.down_m > 1.9, 30, "Hold at 2 m")
+        yaw_deg = tel.heading().heading_deg
+        tilt_deg = 5.0
+        hover = 0.5 / math.cos(math.radians(tilt_deg))  # MPC_THR_HOVER 0.5, tilted
+        off.set_attitude(Attitude(0.0, 0.0, yaw_deg, 0.5))
+        off.start()  # an attitude target is the offboard signal
+        mode.wait(lambda v: v == FlightMode.OFFBOARD, 10, "OFFBOARD")
+        off.set_attitude(Attitude(0.0, -tilt_deg, yaw_deg, hover))  # nose down: forward
+        yaw = math.radians(yaw_deg)
+
+        def ahead(v) -> float:
+            return v.velocity.north_m_s * math.cos(yaw) + v.velocity.east_m_s * math.sin(yaw)
+
+        p = pv.wait(lambda v: ahead(v) > 1.5, 20, "1.5 m/s forward")
+        assert -p.position.down_m == pytest.approx(2.0, abs=0.15)
+        off.set_attitude(Attitude(0.0, 0.0, yaw_deg, 0.5))
+        off.stop()
+        mode.wait(lambda v: v == FlightMode.HOLD, 10, "Hold after offboard stop")
