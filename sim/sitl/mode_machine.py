@@ -14,7 +14,9 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl import modes as M
+from sim.sitl.attitude_target import AttitudeTarget, levelled
 from sim.sitl.kinematics import VehicleState
+from sim.sitl.manual_control import ManualControl
 from sim.sitl.mission_flight import MissionFlight
 from sim.sitl.modes import Behaviour, Mode
 from sim.sitl.outputs import Outputs, SimClock
@@ -82,12 +84,19 @@ class ModeMachine:
         self.takeoff_ne = (state.pos[0], state.pos[1])
         self.guided_takeoff = False
         self.setpoint: Setpoint | None = None
+        # SET_ATTITUDE_TARGET in force (replaces the setpoint; either clears the other).
+        self.attitude: AttitudeTarget | None = None
         self.last_sp_us: int | None = None
         self.guided_timed_out = False
         # The mission flown in AUTO.MISSION / AUTO (set by the autopilot; None: no missions).
         self.mission: MissionFlight | None = None
         # Called when the vehicle arms (the telemetry sends HOME_POSITION).
         self.on_armed: Callable[[], None] = lambda: None
+        # MANUAL_CONTROL: the virtual stick and the RC-loss rule.
+        self.manual = ManualControl(flavour, self)
+        # The estimator's position (failure injection) and the blind descent without it.
+        self.position_valid: Callable[[], bool] = lambda: True
+        self.blind_descent: Callable[[], AttitudeTarget | None] = lambda: None
 
     @property
     def behaviour(self) -> Behaviour:
@@ -111,6 +120,7 @@ class ModeMachine:
         st = self.s
         self.hold_ned = list(st.pos)
         self.braking = st.in_air
+        self.manual.reset_holds()
         if self.mission is not None:
             if old.behaviour is Behaviour.MISSION:
                 self.mission.stop()
@@ -128,6 +138,7 @@ class ModeMachine:
         if beh is Behaviour.GUIDED:
             # Entering GUIDED: hold here until a target arrives.
             self.setpoint = None
+            self.attitude = None
             self.guided_timed_out = False
         self.out.event("mode_change", **{"from": old.label, "to": mode.label, "cause": cause})
         self.out.statustext(mavlink.MAV_SEVERITY_INFO, f"Mode {mode.label}")
@@ -136,8 +147,8 @@ class ModeMachine:
         """A mode change asked for by the client; returns the MAV_RESULT.
 
         PX4 (Commander.cpp, DO_SET_MODE): a mode it cannot enter now is TEMPORARILY_REJECTED
-        (the manual modes need manual control, which this SITL never has; a mission needs a
-        mission; OFFBOARD needs the offboard signal)."""
+        (the manual modes need manual control: a MANUAL_CONTROL stream younger than
+        COM_RC_LOSS_T; a mission needs a mission; OFFBOARD needs the offboard signal)."""
         if mode is None:
             return DENIED
         refused = TEMP_REJECTED if self.px4 else DENIED
@@ -148,11 +159,13 @@ class ModeMachine:
         if beh is Behaviour.OFFBOARD and not self.offboard_signal_ok():
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, "Offboard refused: no recent setpoint")
             return TEMP_REJECTED
-        if self.px4 and mode in M.PX4_MANUAL_CONTROL_MODES:
+        if self.px4 and mode in M.PX4_MANUAL_CONTROL_MODES and not self.manual.valid:
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"{mode.label} refused: no manual control")
             return TEMP_REJECTED
         if beh is Behaviour.MISSION and not self._mission_startable():
             return refused
+        if not self.position_valid() and mode not in M.PX4_NO_POSITION_MODES:
+            return refused  # the mode cannot run without a position (mode_requirements)
         if mode is Mode.AUTO_TAKEOFF:
             # Allowed while disarmed too (PX4 UserModeIntention::change); it flies once armed.
             self.start_takeoff(self.params["MIS_TAKEOFF_ALT"])
@@ -211,9 +224,31 @@ class ModeMachine:
             self.setpoint = None
         self.out.event("takeoff", alt_m=alt_m)
 
-    def accept_setpoint(self, sp: Setpoint) -> None:
+    def accept_attitude(self, at: AttitudeTarget) -> None:
+        """An attitude target: counts as the offboard signal, as a setpoint does."""
+        self.accept_setpoint(None, at.t_us)
+        self.attitude = at
+
+    def attitude_command(self) -> AttitudeTarget | None:
+        """The attitude target the vehicle flies now (OFFBOARD / GUIDED), if any; ArduPilot
+        levels it and stops climbing after GUID_TIMEOUT (ModeGuided::angle_control_run)."""
+        if self.manual.flies(self.mode):
+            return self.manual.attitude(self.mode)
+        at = self.attitude
+        if at is None or self.behaviour not in _STEERED:
+            return self.blind_descent()
+        if not self.px4 and self.clock.t_us - at.t_us > self.params["GUID_TIMEOUT"] * 1e6:
+            if not self.guided_timed_out:
+                self.guided_timed_out = True
+                timeout_s = self.params["GUID_TIMEOUT"]
+                self.out.event("guided_timeout", last_setpoint_t_s=at.t_us * 1e-6, timeout_s=timeout_s)
+            return levelled(at)
+        return at
+
+    def accept_setpoint(self, sp: Setpoint | None, t_us: int | None = None) -> None:
+        self.attitude = None
         self.setpoint = sp
-        self.last_sp_us = sp.t_us
+        self.last_sp_us = sp.t_us if sp is not None else t_us
         self.guided_timed_out = False
         if not self.px4 and self.guided_takeoff:
             self.guided_takeoff = False  # ArduPilot: a new target ends the guided take-off
@@ -276,6 +311,7 @@ class ModeMachine:
 
     # ------------------------------------------------------------------ timing rules
     def timing_rules(self) -> None:
+        self.manual.tick()
         t_us = self.clock.t_us
         beh = self.behaviour
         if beh is Behaviour.OFFBOARD:
@@ -364,6 +400,8 @@ class ModeMachine:
                 elif vi is not None:
                     v[i] = vi
             return v[0], v[1], v[2]
+        if self.manual.flies(self.mode):
+            return self.manual.velocity(self.mode, tau)
         if self.braking:
             v = st.vel
             if v[0] * v[0] + v[1] * v[1] + v[2] * v[2] > 0.05**2:
@@ -428,6 +466,11 @@ class ModeMachine:
     def yaw_rate_command(self) -> float:
         """Yaw rate the active setpoint asks for (before the rate limit), rad/s."""
         sp = self.setpoint
+        if self.manual.flies(self.mode):
+            return self.manual.yaw_rate()
+        at = self.attitude_command()
+        if at is not None:
+            return ((at.yaw_rad - self.s.yaw_rad + math.pi) % (2 * math.pi) - math.pi) / 0.3
         if self.guided_timed_out and self.behaviour is Behaviour.GUIDED:
             return 0.0  # ArduCopter velaccel_control_run: rate yaw goes to HOLD on the timeout
         if self.behaviour in _STEERED and sp is not None:
