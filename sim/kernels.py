@@ -21,7 +21,7 @@ gather each point's neighbours (exponents, packed), exponentiate them all at onc
 SIMD exp is several times the scalar one a compiled loop calls), sum per point. Its values
 therefore equal the numpy reference to rounding, not bit for bit: the difference is bounded
 by ``P * floor`` (the omitted terms) plus ``P`` ulps of the sum. The caller's exact
-re-summation band around the threshold (``sim.plume._EXACT_BAND``, 1e-9 relative, with
+re-summation band around the threshold (``sim.plume.EXACT_BAND``, 1e-9 relative, with
 ``floor = 1e-3 * band * C* / P``) is far wider than both, so ``c >= C*`` (a detection)
 is the same from either backend.
 
@@ -39,6 +39,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from sim import fastpath
 
 BACKENDS = ("compiled", "numpy")
 _backend = os.environ.get("SIM_KERNEL", "compiled")
@@ -343,8 +345,9 @@ def advance_puffs(field: Any, dt_s: float, n_steps: int, samples: list[int], ret
     ``step`` in ``sim._compiled.advance``, which returns here for a sample (a frozen view
     of the field, synced), more normals (drawn ahead in blocks: a Generator's normals do not
     depend on how many are asked at a time) or a retirement count numpy must decide
-    (``field.n_retirable``). ``retiring``: ``sim.retire``'s coefficients, cell edges and
-    close-call band, the negligible level over C*, and the retirement interval, s."""
+    (``field.n_retirable``). ``retiring``: ``PuffField.retirement_inputs`` (``sim.retire``'s
+    coefficients, cell edges and close-call band, the negligible level over C*, and the
+    retirement interval, s)."""
     _compiled()
     from sim import _compiled as c
 
@@ -386,10 +389,7 @@ def advance_puffs(field: Any, dt_s: float, n_steps: int, samples: list[int], ret
     filled = 0
 
     def sync() -> None:
-        ps, pe = int(lc[c.ADV_PS]), int(lc[c.ADV_PE])
-        field.t_s = float(lf[c.ADV_T])
-        field.release_t_s = rel_t[ps:pe].copy()
-        field.xy = pxy[:, ps:pe].copy()
+        fastpath.load_puffs(field, pxy, rel_t, int(lc[c.ADV_PS]), int(lc[c.ADV_PE]), lf[c.ADV_T])
         field._next_release = int(lc[c.ADV_NR])
         field._next_retire_s = float(lf[c.ADV_RETIRE_T])
         field.n_retired += int(lc[c.ADV_RETIRED])

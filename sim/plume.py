@@ -61,10 +61,10 @@ Detection is not decided here: the world returns concentrations and the sensor's
 * Retirement: a puff is dropped only when it provably cannot change any detection. Its
   own peak falling below C* is not enough: overlapping puffs add up (with T = 0.05 s that
   rule cut the plume at 12 m at TI 0.3). The oldest puff is retired when, over the whole
-  region where it could still add more than ``_NEGLIGIBLE * C*`` (its *reach*, over its
+  region where it could still add more than ``NEGLIGIBLE * C*`` (its *reach*, over its
   whole future growth), a bound on the total concentration of all live puffs, each at the
   largest value its future growth can give at its distance, stays below
-  ``_RETIRE_MARGIN * C*``: there no point reaches C* with or without it, and elsewhere it
+  ``RETIRE_MARGIN * C*``: there no point reaches C* with or without it, and elsewhere it
   adds less than the exact-comparison band resolves. The bound is evaluated on cells of
   the reach with each puff's distance to the cell, in x only (ignoring y and z only makes
   it larger), so it is rigorous at the instant of retirement; the margin covers the
@@ -90,20 +90,21 @@ from plume_common.errors import ParameterError
 from sim import kernels, retire
 from sim.wind import FluctuationModel, PointWind, WindField
 
-_NORM = (2 * math.pi) ** 1.5
+# The rules' constants are public: compiled twins outside sim use them (sim.fastpath).
+NORM = (2 * math.pi) ** 1.5
 # Points whose vectorised sum lies this close (relatively) to the threshold are re-summed
 # exactly, so fast and reference detections agree bit for bit.
-_EXACT_BAND = 1e-9
+EXACT_BAND = 1e-9
 # Unit volume for the reference threshold, m^3, and the emission time of the reference puff, s.
 _UNIT_VOLUME_M3 = 1.0
 _UNIT_TIME_S = 1.0
 # Retirement: contributions below this fraction of C* are negligible (a puff's reach), and
 # the bound on the total over a retiring puff's reach must stay below this fraction of C*.
-_NEGLIGIBLE = 1e-12
-_RETIRE_MARGIN = 0.5
+NEGLIGIBLE = 1e-12
+RETIRE_MARGIN = 0.5
 # Cells per reach when bounding the total, and how often retirement is tried, s.
-_RETIRE_CELLS = 24
-_RETIRE_EVERY_S = 0.5
+RETIRE_CELLS = 24
+RETIRE_EVERY_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -188,7 +189,7 @@ def reference_threshold(params: PlumeParams) -> float:
     The detector's default (``plume_pilot.detector.DetectorParams.threshold``) is computed
     from this; nothing else holds a threshold of its own.
     """
-    return params.emission_rate_per_s * _UNIT_TIME_S / (_NORM * _UNIT_VOLUME_M3)
+    return params.emission_rate_per_s * _UNIT_TIME_S / (NORM * _UNIT_VOLUME_M3)
 
 
 def spread_coefficients(
@@ -208,7 +209,7 @@ def spread_coefficients(
 def max_detectable_age(params: PlumeParams, a_h: float, a_z: float, threshold: float) -> float:
     """Age beyond which a puff's peak concentration is below ``threshold``, s."""
     # peak(a) = m / (NORM A_h^2 A_z a^(2 B_h + B_z)) = C*  ->  solve for a.
-    k = params.puff_mass / (_NORM * a_h * a_h * a_z * threshold)
+    k = params.puff_mass / (NORM * a_h * a_h * a_z * threshold)
     return k ** (1.0 / (2 * params.growth_exponent_h + params.growth_exponent_z))
 
 
@@ -281,7 +282,7 @@ class PuffField:
         self.t_s += dt_s
         self._release_until(self.t_s)
         if self.t_s + 1e-9 >= self._next_retire_s:
-            self._next_retire_s = self.t_s + _RETIRE_EVERY_S
+            self._next_retire_s = self.t_s + RETIRE_EVERY_S
             self._drop_oldest(self.n_retirable())
 
     def run(self, dt_s: float, n_steps: int, sample_steps: range = range(0)) -> list[PuffField]:
@@ -299,10 +300,7 @@ class PuffField:
                     views.append(self.frozen_view())
                 self.step(dt_s)
             return views
-        # sim.retire's coefficients for the compiled count (its floor is set per count).
-        neg, margin = self._retire_levels()
-        coef = retire.count_coefficients(self, neg, margin, 0.0)
-        retiring = (coef, retire._edges(_RETIRE_CELLS), retire._CLOSE_CALL, neg, _RETIRE_EVERY_S)
+        retiring = self.retirement_inputs()
         return kernels.advance_puffs(self, float(dt_s), int(n_steps), sorted(samples), retiring)
 
     # -- retirement (module docstring) ---------------------------------------------------
@@ -320,9 +318,9 @@ class PuffField:
         return 2.0 + self.params.growth_exponent_z / self.params.growth_exponent_h
 
     def reach_m(self, amp: np.ndarray, sigma_h_m: np.ndarray) -> np.ndarray:
-        """Per puff: the distance beyond which it now adds less than ``_NEGLIGIBLE * C*``, m
+        """Per puff: the distance beyond which it now adds less than ``NEGLIGIBLE * C*``, m
         (0 if it adds less anywhere)."""
-        return retire.reach_m(amp, sigma_h_m, _NEGLIGIBLE * self.threshold)
+        return retire.reach_m(amp, sigma_h_m, NEGLIGIBLE * self.threshold)
 
     def future_max(self, amp: np.ndarray, sigma_h_m: np.ndarray, d_m: np.ndarray) -> np.ndarray:
         """The largest concentration a puff can add at horizontal distance ``d_m`` from its
@@ -332,13 +330,21 @@ class PuffField:
     def n_retirable(self, max_n: int | None = None) -> int:
         """How many of the oldest puffs provably cannot change a detection (the bound of the
         module docstring, ``sim.retire``), at most ``max_n``; the newest puff is always kept."""
-        return retire.n_retirable(self, max_n, *self._retire_levels(), _RETIRE_CELLS)
+        return retire.n_retirable(self, max_n, *self._retire_levels(), RETIRE_CELLS)
+
+    def retirement_inputs(self) -> retire.RetireInputs:
+        """What a compiled loop needs to count retirements as :meth:`n_retirable` does."""
+        neg, margin = self._retire_levels()
+        coef = retire.count_coefficients(self, neg, margin, 0.0)
+        return retire.RetireInputs(
+            coef, retire.cell_edges(RETIRE_CELLS), retire.CLOSE_CALL, neg, RETIRE_EVERY_S
+        )
 
     def _retire_levels(self) -> tuple[float, float]:
         """The negligible and margin fractions of C*; halved with reflection, whose image
         can double what a puff adds (the bounds ignore z, where both terms are <= 1)."""
         k = 2.0 if self.params.ground_reflection else 1.0
-        return _NEGLIGIBLE / k, _RETIRE_MARGIN / k
+        return NEGLIGIBLE / k, RETIRE_MARGIN / k
 
     # -- observation -------------------------------------------------------------------
     def _terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -351,7 +357,7 @@ class PuffField:
         # contributes nothing off its centre. Give it the smallest positive age.
         age = np.maximum(age_s, 1e-9)
         sh, sz = puff_sigmas(self.params, self.a_h, self.a_z, age)
-        amp = self.params.puff_mass / (_NORM * sh * sh * sz)
+        amp = self.params.puff_mass / (NORM * sh * sh * sz)
         return amp, 0.5 / (sh * sh), 0.5 / (sz * sz)
 
     def concentration(self, xy: np.ndarray, z_m: np.ndarray | float = 0.0) -> np.ndarray:
@@ -406,7 +412,7 @@ class PuffField:
         return out
 
     def _near_threshold(self, c: np.ndarray) -> np.ndarray:
-        return np.abs(c - self.threshold) <= _EXACT_BAND * self.threshold
+        return np.abs(c - self.threshold) <= EXACT_BAND * self.threshold
 
     def concentration_points(self, field: np.ndarray, xy: np.ndarray, z_m: float = 0.0) -> np.ndarray:
         """Concentration at ``K`` points, each in its own field: ``field`` int (K,), ``xy`` m
@@ -430,7 +436,7 @@ class PuffField:
         if self.n_puffs == 0 or field.size == 0:
             return np.zeros(field.size)
         amp, ih, iz = self._terms()
-        rc = kernels.cutoff_radii(amp, ih, self.threshold * (1e-3 * _EXACT_BAND / self.n_puffs))
+        rc = kernels.cutoff_radii(amp, ih, self.threshold * (1e-3 * EXACT_BAND / self.n_puffs))
         # The window sum (compiled, or its numpy reference: sim.kernels) agrees with the exact
         # sum to far inside the band below, so c >= C* is the reference's from either.
         c = sum(
@@ -481,13 +487,13 @@ def reference_concentration(field: PuffField, f: int, xy: np.ndarray, z_m: float
         px, py = float(field.xy[f, j, 0]), float(field.xy[f, j, 1])
         r2 = (x - px) ** 2 + (y - py) ** 2
         terms.append(
-            p.puff_mass / (_NORM * sh * sh * sz) * math.exp(-r2 / (2 * sh * sh) - dz * dz / (2 * sz * sz))
+            p.puff_mass / (NORM * sh * sh * sz) * math.exp(-r2 / (2 * sh * sh) - dz * dz / (2 * sz * sz))
         )
         if p.ground_reflection:
             dzi = z_m + p.source_height_m
             terms.append(
                 p.puff_mass
-                / (_NORM * sh * sh * sz)
+                / (NORM * sh * sh * sz)
                 * math.exp(-r2 / (2 * sh * sh) - dzi * dzi / (2 * sz * sz))
             )
     return math.fsum(terms)

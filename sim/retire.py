@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -21,14 +21,30 @@ from sim import kernels
 # Relative band around the margin inside which the compiled bound does not decide.
 _DECIDE_BAND = 1e-9
 # Relative band around the amplitude tests inside which the compiled count does not decide
-# (the scalar pow/log are numpy's to a few ulps).
-_CLOSE_CALL = 1e-12
-# (2 pi)^1.5, as sim.plume's _NORM (the amplitude's normalisation).
+# (the scalar pow/log are numpy's to a few ulps). Public: compiled twins outside sim call
+# the count with it (sim.fastpath).
+CLOSE_CALL = 1e-12
+# (2 pi)^1.5, as sim.plume's NORM (the amplitude's normalisation).
 _NORM = (2 * math.pi) ** 1.5
 
 
+class RetireInputs(NamedTuple):
+    """What a compiled loop needs to count retirements as ``PuffField.n_retirable`` does
+    (``sim.primitives.retire_count``): the count's coefficients (:func:`count_coefficients`,
+    floor 0: the loop sets it per count from the live puffs), the cells' edges, the
+    close-call band, the negligible level over C* and the retirement interval, s."""
+
+    coef: np.ndarray
+    edges: np.ndarray
+    close_call: float
+    negligible: float
+    every_s: float
+
+
 @functools.lru_cache(maxsize=8)
-def _edges(cells: int) -> np.ndarray:
+def cell_edges(cells: int) -> np.ndarray:
+    """The cells of a reach on which the bound is taken: ``cells + 1`` edges on [-1, 1]
+    (in units of the reach), cached."""
     return np.linspace(-1.0, 1.0, cells + 1)
 
 
@@ -86,7 +102,7 @@ def n_retirable(field: Any, max_n: int | None, negligible: float, margin: float,
         # The whole count compiled; numpy takes over only at a decision too close to call.
         coef = count_coefficients(field, negligible, margin, n_p * negligible * thr)
         start, settled = kernels.retire_count(
-            field.xy[:, :, 0], field.release_t_s, field.t_s, coef, _edges(cells), limit, _CLOSE_CALL
+            field.xy[:, :, 0], field.release_t_s, field.t_s, coef, cell_edges(cells), limit, CLOSE_CALL
         )
         if settled:
             return start

@@ -3,7 +3,9 @@ nor names it in a string to run; ``plume_common`` (what both share) imports neit
 fly command reaches no ``sim`` module; only ``plume_pilot.cli`` imports ``plume_pilot.cli``;
 ``argparse`` only in the command lines (the pilot's, the SITL's own, their shared help
 layout); no import cycles between modules (imports inside functions count); no module over
-500 lines. The checker is tested on planted violations too, so a pass means something."""
+500 lines; nothing outside ``sim`` imports a ``sim._x`` module or reads a private name of
+``sim`` (its public seam for fast paths is ``sim.fastpath``). The checker is tested on
+planted violations too, so a pass means something."""
 
 from __future__ import annotations
 
@@ -200,6 +202,90 @@ def sim_starting_the_pilot(root: Path, packages: tuple[str, ...] = PACKAGES) -> 
     return out
 
 
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _self_privates(paths: list[Path]) -> set[str]:
+    """The private attribute names read or set on ``self``/``cls`` in these files."""
+    out = set()
+    for path in paths:
+        for n in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if (
+                isinstance(n, ast.Attribute)
+                and isinstance(n.value, ast.Name)
+                and n.value.id in ("self", "cls")
+            ):
+                if _private(n.attr):
+                    out.add(n.attr)
+    return out
+
+
+def _dotted(node: ast.expr, aliases: dict[str, str]) -> str | None:
+    """``a.b.c`` with ``a`` a local name for a sim module: its dotted name, else None."""
+    parts = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name) or node.id not in aliases:
+        return None
+    return ".".join([aliases[node.id], *reversed(parts)])
+
+
+def sim_private_reach(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
+    """Code outside ``sim`` reaching into ``sim``'s private names: importing a ``sim._x``
+    module or a ``_name`` from a sim module; reading ``m._name`` where ``m`` is a sim module
+    (bound by ``import sim.x as m``, ``from sim import x`` or ``import sim.x``, read as
+    ``sim.x._name``); and reading, on anything but ``self``/``cls``, a private attribute
+    that sim's classes use on ``self`` (``puffs._next_release``). The AST has no types, so
+    an instance's private attribute is known by its name; names the reading package's own
+    classes use on ``self`` too are left out (they may be its own). Dunders are public."""
+    files = module_files(root, packages)
+    sim_mods = {m for m in files if m.split(".")[0] == "sim"}
+    sim_attrs = _self_privates([files[m] for m in sim_mods])
+    own_attrs = {
+        pkg: _self_privates([p for m, p in files.items() if m.split(".")[0] == pkg]) for pkg in packages
+    }
+    bad = []
+    for mod, path in files.items():
+        top = mod.split(".")[0]
+        if top == "sim":
+            continue
+        instance_attrs = sim_attrs - own_attrs[top]
+        tree = ast.parse(path.read_text(), filename=str(path))
+        aliases: dict[str, str] = {}
+        for n in ast.walk(tree):
+            if isinstance(n, ast.Import):
+                for a in n.names:
+                    parts = a.name.split(".")
+                    if parts[0] != "sim":
+                        continue
+                    if any(_private(p) for p in parts):
+                        bad.append(f"{mod}:{n.lineno}: imports {a.name}")
+                    aliases[a.asname or "sim"] = a.name if a.asname else "sim"
+            elif isinstance(n, ast.ImportFrom) and not n.level and n.module:
+                parts = n.module.split(".")
+                if parts[0] != "sim":
+                    continue
+                for a in n.names:
+                    full = f"{n.module}.{a.name}"
+                    if any(_private(p) for p in [*parts, a.name]):
+                        bad.append(f"{mod}:{n.lineno}: imports {full}")
+                    elif full in sim_mods:
+                        aliases[a.asname or a.name] = full
+        for n in ast.walk(tree):
+            if not (isinstance(n, ast.Attribute) and _private(n.attr)):
+                continue
+            owner = _dotted(n.value, aliases)
+            if owner is not None:
+                bad.append(f"{mod}:{n.lineno}: reads {owner}.{n.attr}")
+            elif n.attr in instance_attrs and not (
+                isinstance(n.value, ast.Name) and n.value.id in ("self", "cls")
+            ):
+                bad.append(f"{mod}:{n.lineno}: reads {ast.unparse(n)} (a private attribute of a sim class)")
+    return sorted(bad)
+
+
 def oversized(root: Path, packages: tuple[str, ...] = PACKAGES, limit: int = MAX_LINES) -> list[str]:
     out = []
     for path in module_files(root, packages).values():
@@ -232,6 +318,10 @@ def test_a_flight_never_imports_sim() -> None:
 
 def test_sim_never_starts_the_pilot() -> None:
     assert sim_starting_the_pilot(REPO) == []
+
+
+def test_nothing_outside_sim_reaches_into_its_private_names() -> None:
+    assert sim_private_reach(REPO) == []
 
 
 def test_the_checker_sees_the_project() -> None:
@@ -358,3 +448,45 @@ def test_checker_finds_sim_starting_the_pilot(tmp_path: Path) -> None:
         },
     )
     assert sim_starting_the_pilot(tmp_path) == ["sim.run:3: names plume_pilot"]
+
+
+def test_checker_finds_reaches_into_sim_private_names(tmp_path: Path) -> None:
+    _write(
+        tmp_path,
+        {
+            "sim/__init__.py": "",
+            "sim/_hidden.py": "def f():\n    pass\n",
+            "sim/plume.py": "_BAND = 1.0\nBAND = 1.0\n\nclass Field:\n"
+            "    def __init__(self):\n        self._next = 0\n        self._own = 0\n",
+            "sim/inside.py": "from sim import _hidden, plume\nx = plume._BAND\n",
+            "plume_pilot/__init__.py": "",
+            "plume_pilot/fast.py": "from sim._hidden import f\n"
+            "from sim import _hidden\n"
+            "from sim.plume import _BAND\n"
+            "import sim.plume as pm\n"
+            "from sim import plume\n"
+            "import sim.plume\n"
+            "a = pm._BAND\n"
+            "b = plume._BAND\n"
+            "c = sim.plume._BAND\n"
+            "def g(field):\n    return field._next\n",
+            "plume_pilot/clean.py": "import sim.plume as pm\nfrom sim import plume\n"
+            "from sim.plume import Field\n"
+            "a = pm.BAND + plume.BAND\nb = pm.__name__\n"
+            "class Own:\n    def __init__(self, other):\n        self._own = other._own\n",
+        },
+    )
+    assert sim_private_reach(tmp_path) == [
+        "plume_pilot.fast:11: reads field._next (a private attribute of a sim class)",
+        "plume_pilot.fast:1: imports sim._hidden.f",
+        "plume_pilot.fast:2: imports sim._hidden",
+        "plume_pilot.fast:3: imports sim.plume._BAND",
+        "plume_pilot.fast:7: reads sim.plume._BAND",
+        "plume_pilot.fast:8: reads sim.plume._BAND",
+        "plume_pilot.fast:9: reads sim.plume._BAND",
+    ]
+    # The same file made public is clean.
+    (tmp_path / "plume_pilot" / "fast.py").write_text(
+        "from sim import plume\nimport sim.plume\na = plume.BAND + sim.plume.BAND\n"
+    )
+    assert sim_private_reach(tmp_path) == []

@@ -15,9 +15,9 @@ from plume_pilot.experiment import ExperimentSpec, StartRegion, fused, make_batc
 from plume_pilot.experiment._metrics_kernel import batch_metrics
 from plume_pilot.metrics import flight_metrics
 from sim import kernels
-from sim._compiled import pairwise_sum
 from sim.config import WorldConfig
 from sim.plume import PlumeParams, PuffField, reference_threshold
+from sim.primitives import pairwise_sum
 from sim.stats import measure_virtual_plume
 from sim.wind import WindField, WindParams
 

@@ -13,7 +13,7 @@ import pytest
 from plume_pilot.experiment import ExperimentSpec, StartRegion, make_batches, resolve_groups, run_batch
 from sim import kernels
 from sim.config import WorldConfig
-from sim.plume import _EXACT_BAND, PuffField, reference_concentration
+from sim.plume import EXACT_BAND, PuffField, reference_concentration
 from sim.wind import WindField, WindParams
 
 
@@ -38,7 +38,7 @@ def _raw(pf: PuffField, field: np.ndarray, xy: np.ndarray, name: str) -> np.ndar
     """The window sum alone (no exact re-summation), from one backend."""
     kernels.set_backend(name)
     amp, ih, iz = pf._terms()
-    rc = kernels.cutoff_radii(amp, ih, pf.threshold * (1e-3 * _EXACT_BAND / pf.n_puffs))
+    rc = kernels.cutoff_radii(amp, ih, pf.threshold * (1e-3 * EXACT_BAND / pf.n_puffs))
     return kernels.points_concentration(
         pf.xy[:, :, 0], pf.xy[:, :, 1], amp, ih, iz, rc, field, xy[:, 0], xy[:, 1], 0.0
     )
@@ -66,7 +66,7 @@ def test_window_sums_agree_to_rounding_and_detections_exactly(name: str, backend
     a, b = _raw(pf, field, xy, "numpy"), _raw(pf, field, xy, "compiled")
     thr = pf.threshold
     # Left out by the compiled skip: < P * floor = 1e-3 * band * C*; rounding: ~P ulps.
-    tol = 1e-3 * _EXACT_BAND * thr + 1e-13 * np.maximum(a, b)
+    tol = 1e-3 * EXACT_BAND * thr + 1e-13 * np.maximum(a, b)
     assert np.all(np.abs(a - b) <= tol)
     assert (a > thr).sum() > 100 and (a < thr).sum() > 100  # both sides of C* are exercised
     ca, cb = _both(pf, field, xy)

@@ -92,7 +92,7 @@ def test_run_leaves_close_calls_to_numpy(compiled: None, monkeypatch: pytest.Mon
     a, b = _pair(wind, PlumeParams(), seed=5)
     for _ in range(3000):
         a.step(DT_S)
-    monkeypatch.setattr(retire, "_CLOSE_CALL", 1.0)
+    monkeypatch.setattr(retire, "CLOSE_CALL", 1.0)
     b.run(DT_S, 3000)
     _same_state(a, b)
     assert a.n_retired > 0

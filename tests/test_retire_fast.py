@@ -57,7 +57,7 @@ def test_compiled_bound_is_numpys_to_rounding(backend: None) -> None:
     x = pf.xy[:, :, 0]
     order = np.argsort(x, axis=1, kind="stable")
     xs = np.take_along_axis(x, order, axis=1)
-    edges = retire._edges(24)
+    edges = retire.cell_edges(24)
     p, floor = pf._growth_power(), pf.n_puffs * 1e-12 * pf.threshold
     checked = 0
     for n in range(pf.n_puffs - 1):

@@ -126,14 +126,14 @@ from plume_pilot.experiment._kernel_layout import (  # noqa: F401 - fused reads 
 )
 from plume_pilot.experiment._readings_kernel import _readings
 from plume_pilot.experiment._step_kernel import _decide_and_move, _open_block
-from sim._compiled import advect_field, mean_wind, retire_count
+from sim.primitives import advect_field, mean_wind, retire_count
 
 _jit = numba.njit(cache=True, nogil=True)
 
 
 @_jit
 def _mean_wind(t, cst, g_start, g_hold, g_amp, phase, f):
-    """(U + U_g, V_m) of field ``f`` at ``t`` (``sim._compiled.mean_wind``)."""
+    """(U + U_g, V_m) of field ``f`` at ``t`` (``sim.primitives.mean_wind``)."""
     return mean_wind(t, cst[K_U], cst[K_MEANDER_A], cst[K_MEANDER_P], g_start, g_hold, g_amp, phase, f)
 
 
@@ -296,7 +296,7 @@ def run(
 @_jit
 def _retire_settled(pxy, rel_t, lc, t, rcoef, edges, cst):
     """The puffs' retirement as ``PuffField.n_retirable`` starts it: the compiled count
-    (``sim._compiled.retire_count``) on the live puffs at time ``t``. Applied here if it
+    (``sim.primitives.retire_count``) on the live puffs at time ``t``. Applied here if it
     settles (returns True); else Python decides (numpy, ``sim.retire``) from the same state."""
     ps, pe = lc[C_PS], lc[C_PE]
     n_p = pe - ps

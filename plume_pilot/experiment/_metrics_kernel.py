@@ -2,7 +2,7 @@
 on first use), bit for bit: the same operations as the numpy code, with numpy's own rules
 where it has them: ``np.arange``'s fill (``start + i * ((start + step) - start)``),
 ``np.interp``'s interval and formula, and numpy's pairwise summation
-(``sim._compiled.pairwise_sum``). ``hypot`` is the C library's in both.
+(``sim.primitives.pairwise_sum``). ``hypot`` is the C library's in both.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from sim._compiled import pairwise_sum
+from sim.primitives import pairwise_sum
 
 _jit = numba.njit(cache=True, nogil=True)
 

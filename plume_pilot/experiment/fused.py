@@ -30,10 +30,9 @@ import numpy as np
 from plume_pilot.detector import DetectorParams
 from plume_pilot.experiment import trajectories
 from plume_pilot.navigation import CastVariant, NavigatorParams, Strategy
-from sim import kernels, retire
-from sim import plume as plume_mod
+from sim import fastpath, kernels
 from sim.config import WorldConfig
-from sim.plume import reference_concentration
+from sim.plume import EXACT_BAND, NORM, reference_concentration
 from sim.wind import FluctuationModel
 
 # Wind draws asked of each field's generator at a time (per field), and puff room to start.
@@ -154,9 +153,9 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     cst = np.zeros(fk.N_CST)
     cst[fk.K_DT] = dt
     cst[fk.K_THR] = puffs.threshold
-    cst[fk.K_BAND] = plume_mod._EXACT_BAND
+    cst[fk.K_BAND] = EXACT_BAND
     cst[fk.K_MASS] = pp.puff_mass
-    cst[fk.K_NORM] = plume_mod._NORM
+    cst[fk.K_NORM] = NORM
     cst[fk.K_AH] = puffs.a_h
     cst[fk.K_AZ] = puffs.a_z
     cst[fk.K_BH] = pp.growth_exponent_h
@@ -167,26 +166,27 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     cst[fk.K_MEANDER_A] = wp.meander_amplitude_m_s
     cst[fk.K_MEANDER_P] = wp.meander_period_s
     cst[fk.K_RMS] = rms
-    cst[fk.K_FLOOR] = puffs.threshold * (1e-3 * plume_mod._EXACT_BAND)
+    cst[fk.K_FLOOR] = puffs.threshold * (1e-3 * EXACT_BAND)
     # The coarse pass's cut-off (all its omitted terms together: 1e-3 C*, _fused_kernel).
     cst[fk.K_COARSE] = puffs.threshold * 1e-3
-    cst[fk.K_RETIRE_EVERY] = plume_mod._RETIRE_EVERY_S
-    # The retirement count's inputs, as sim.retire.n_retirable builds them (its floor, which
-    # depends on the live puffs, is set in the loop).
-    cst[fk.K_NEGLIGIBLE] = plume_mod._NEGLIGIBLE
-    cst[fk.K_CLOSE_CALL] = retire._CLOSE_CALL
-    rcoef = retire.count_coefficients(puffs, plume_mod._NEGLIGIBLE, plume_mod._RETIRE_MARGIN, 0.0)
-    edges = retire._edges(plume_mod._RETIRE_CELLS)
+    # The retirement count's inputs, as PuffField.run hands them to sim's own compiled run
+    # (the count's floor, which depends on the live puffs, is set in the loop).
+    retiring = puffs.retirement_inputs()
+    cst[fk.K_RETIRE_EVERY] = retiring.every_s
+    cst[fk.K_NEGLIGIBLE] = retiring.negligible
+    cst[fk.K_CLOSE_CALL] = retiring.close_call
+    rcoef, edges = retiring.coef, retiring.edges
 
     lst = np.zeros(3)
     lst[fk.L_PUFF_T] = puffs.t_s
-    lst[fk.L_NEXT_RETIRE] = puffs._next_retire_s
+    puff_clocks = fastpath.clocks(puffs)
+    lst[fk.L_NEXT_RETIRE] = puff_clocks.next_retire_s
     lc = np.zeros(fk.N_LC, dtype=np.int64)
     lc[fk.C_BLOCK] = trajectories.BLOCK_STEPS
     lc[fk.C_ENTRY] = fk.AT_DECIDE
     lc[fk.C_N_STEPS] = n_steps
     lc[fk.C_MIN_HITS] = min_hits
-    lc[fk.C_NEXT_RELEASE] = puffs._next_release
+    lc[fk.C_NEXT_RELEASE] = puff_clocks.next_release
 
     n_p0 = puffs.n_puffs
     cap = max(_PUFF_ROOM, 2 * n_p0)
@@ -225,11 +225,8 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
     onset = np.zeros((n_steps + 1, max(track.size, 1)), dtype=np.bool_)
     exact_idx = np.zeros(m_all, dtype=np.int64)
 
-    def sync_puffs() -> None:
-        ps, pe = int(lc[fk.C_PS]), int(lc[fk.C_PE])
-        puffs.t_s = float(lst[fk.L_PUFF_T])
-        puffs.release_t_s = rel_t[ps:pe].copy()
-        puffs.xy = np.ascontiguousarray(pxy[:, ps:pe])
+    def buffers() -> tuple:
+        return pxy, rel_t, int(lc[fk.C_PS]), int(lc[fk.C_PE]), float(lst[fk.L_PUFF_T])
 
     reported = 0
     next_report = _PROGRESS_EVERY
@@ -272,10 +269,9 @@ def _fly(fw, navigators, min_hits, n_steps, track, on_progress, mode, stream):  
         if status == fk.DONE:
             break
         if status == fk.RETIRE:
-            sync_puffs()
-            lc[fk.C_PS] += puffs.n_retirable()
+            lc[fk.C_PS] += fastpath.retire_from_buffers(puffs, *buffers())
         elif status == fk.EXACT:
-            sync_puffs()
+            fastpath.load_puffs(puffs, *buffers())
             for i in exact_idx[: int(lc[fk.C_N_EXACT])]:
                 xy = np.array([fs[fk.X, i], fs[fk.Y, i]])
                 fs[fk.CONC, i] = reference_concentration(puffs, int(field_of[i]), xy, 0.0)
