@@ -20,8 +20,9 @@ from pathlib import Path
 from plume_common import dataconf, resources
 from plume_pilot.flight import fly_mission
 from plume_pilot.metrics import judge, source_estimate_error_m
-from plume_pilot.mission import fill_threshold, load_mission
-from plume_pilot.sitl import belief_reach_error, load_scenario, world_threshold
+from plume_pilot.mission import load_mission
+from plume_pilot.sitl import belief_reach_error, load_scenario
+from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.process import SitlProcess, read_truth
@@ -137,7 +138,7 @@ def run_demo(
     out = (out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     scenario = load_scenario(scenario_path)
-    mission = fill_threshold(load_mission(mission_path), world_threshold(scenario))
+    mission = mission_in_world(load_mission(mission_path), scenario.world)
     unreachable = belief_reach_error(mission, scenario)
     if unreachable is not None:
         raise dataconf.ConfigError(unreachable[1], unreachable[0], f"{mission_path} (in {scenario_path})")

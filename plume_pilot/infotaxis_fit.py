@@ -27,8 +27,8 @@ import numpy as np
 from plume_pilot.experiment.env import make_plume
 from plume_pilot.experiment.start import SPIN_UP_MARGIN_S, measure_seed_sequence
 from plume_pilot.infotaxis_model import EncounterModel, log_k0
+from plume_pilot.threshold import world_threshold
 from sim.config import WorldConfig
-from sim.plume import reference_threshold
 
 STATION_X_M = (0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 13.0, 16.0, 20.0, 25.0)
 STATION_Y_M = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5, 2.0, -2.0, 3.0, -3.0)
@@ -55,7 +55,7 @@ def measure_hit_rates(
     world: WorldConfig, seed: int = 2018, n_fields: int = 3, duration_s: float = 240.0
 ) -> HitRates:
     """Detection onsets per second at the stations, at the world's reference threshold."""
-    thr = reference_threshold(world.plume)
+    thr = world_threshold(world)
     gx, gy = np.meshgrid(np.array(STATION_X_M), np.array(STATION_Y_M), indexing="ij")
     xs, ys = gx.ravel(), gy.ravel()
     seeds = [measure_seed_sequence(seed, _FIT_FIELD_INDEX + i) for i in range(n_fields)]

@@ -4,13 +4,20 @@ runner, from the SITL's own library ``sim.sitl.launch``."""
 
 from __future__ import annotations
 
+from plume_pilot import threshold
 from plume_pilot.mission.belief import check_belief_reach
 from plume_pilot.mission.schema import Mission
-from sim.sitl.launch import build_runner, load_scenario, world_threshold
+from sim.sitl.launch import build_runner, load_scenario
 from sim.sitl.scenario import Scenario
 from sim.sitl.world import PlumeFrame
 
 __all__ = ["belief_reach_error", "build_runner", "load_scenario", "world_threshold"]
+
+
+def world_threshold(scenario: Scenario) -> float:
+    """The detection threshold of the scenario's world, for a mission that leaves it
+    (``plume_pilot.threshold``, its one owner)."""
+    return threshold.world_threshold(scenario.world)
 
 
 def belief_reach_error(mission: Mission, scenario: Scenario) -> tuple[str, str] | None:

@@ -12,8 +12,9 @@ import numpy as np
 
 from plume_common import resources
 from plume_pilot.flight import fly_mission
-from plume_pilot.mission import fill_threshold, load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.mission import load_mission
+from plume_pilot.sitl import load_scenario
+from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.process import SitlProcess
@@ -40,7 +41,7 @@ def bench_fly(
     ``missions/sitl/demo.yaml`` with seed ``seed + i``."""
     scen = Path(scenario or resources.demo_scenario())
     mis = load_mission(mission or resources.bench_mission())
-    mis = fill_threshold(mis, world_threshold(load_scenario(scen)))
+    mis = mission_in_world(mis, load_scenario(scen).world)
     flights = []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(n_flights):

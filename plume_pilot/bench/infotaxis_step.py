@@ -14,8 +14,9 @@ import numpy as np
 
 from plume_common import resources
 from plume_pilot.campaign.flights import IdealVehicle
-from plume_pilot.mission import MissionRunner, fill_threshold, load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.mission import MissionRunner, load_mission
+from plume_pilot.sitl import load_scenario
+from plume_pilot.threshold import mission_in_world
 
 # The pilot's step budget: one navigator step per 1 / step_hz (10 Hz in the mission).
 # A Raspberry-Pi-class companion computer is taken as this many times slower than the
@@ -44,9 +45,7 @@ def bench_infotaxis_step(
 ) -> dict:
     """Fly ``n_flights`` (world seeds ``seed``..) and time every navigator and search step."""
     sc = load_scenario(resources.resolve(scenario or "missions/sitl/demo.yaml"))
-    m = fill_threshold(
-        load_mission(resources.resolve(mission or "missions/infotaxis.yaml")), world_threshold(sc)
-    )
+    m = mission_in_world(load_mission(resources.resolve(mission or "missions/infotaxis.yaml")), sc.world)
     nav_s: list[float] = []
     step_s: list[float] = []
     outcomes = []

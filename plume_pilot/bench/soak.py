@@ -40,8 +40,9 @@ from pathlib import Path
 
 from plume_common import resources
 from plume_pilot.flight import fly_mission
-from plume_pilot.mission import Mission, fill_threshold, load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.mission import Mission, load_mission
+from plume_pilot.sitl import load_scenario
+from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.fuzz import Junk, pilot_templates, sitl_templates, unsigned_commands
 from sim.sitl.process import SitlProcess, read_truth
@@ -134,7 +135,7 @@ def _mission(cfg: SoakConfig, scenario: Path) -> Mission:
     m = load_mission(resources.resolve(cfg.mission) if cfg.mission else resources.demo_mission())
     if cfg.max_mission_time_s is not None:
         m = dataclasses.replace(m, max_mission_time_s=float(cfg.max_mission_time_s))
-    return fill_threshold(m, world_threshold(load_scenario(scenario)))
+    return mission_in_world(m, load_scenario(scenario).world)
 
 
 def fly_lockstep(

@@ -21,9 +21,10 @@ from plume_common import dataconf, resources
 from plume_common.dataconf import ConfigError, check_int, check_positive
 from plume_common.sensor_presets import ODOUR_PRESETS
 from plume_pilot.detector import DetectorParams
-from plume_pilot.mission import Mission, fill_threshold, load_mission
+from plume_pilot.mission import Mission, load_mission
 from plume_pilot.navigation import CastVariant, Strategy
-from plume_pilot.sitl import belief_reach_error, load_scenario, world_threshold
+from plume_pilot.sitl import belief_reach_error, load_scenario
+from plume_pilot.threshold import mission_in_world
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
 from sim.sitl.world import PlumeFrame
 
@@ -239,7 +240,7 @@ class Campaign:
         for k, v in cell.items():
             if k in MISSION_KEYS:
                 mission = MISSION_KEYS[k](mission, v)
-        mission = fill_threshold(mission, world_threshold(sc))
+        mission = mission_in_world(mission, sc.world)
         if self.spec.mission_knows_sensor_lag:
             mission = dataclasses.replace(mission, sensor=told_sensor(mission.sensor, sc))
         return Flight(i, self.seed + i, dict(cell), str(cell.get("autopilot", "px4")), sc, mission)

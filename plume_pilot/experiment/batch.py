@@ -44,9 +44,10 @@ from plume_pilot.experiment.trajectories import BlockedPaths
 from plume_pilot.infotaxis import InfotaxisNavigator, make_navigator
 from plume_pilot.metrics import flight_metrics
 from plume_pilot.navigation import Navigator, NavigatorParams, Strategy, flier_seeds
+from plume_pilot.threshold import sensor_in_world
 from sim import kernels
 from sim.config import WorldConfig
-from sim.plume import PuffField, reference_threshold
+from sim.plume import PuffField
 from sim.wind import WindField
 
 # Resampling interval of the paths kept for figures, s.
@@ -102,7 +103,7 @@ def build_fields(
     """Environment (reset) and policy of ``fields`` of ``group``; ``detector`` defaults to
     the world's reference threshold. A virtual-plume start region is measured here
     (``experiment.start``) unless ``start_half_width`` is given."""
-    det = (detector or DetectorParams()).with_threshold(reference_threshold(world.plume))
+    det = sensor_in_world(detector, world)
     field_ss = [field_seed_sequence(seed, group, f) for f in fields]
     if start_half_width is None:
         start_half_width = measured_start(world, float(det.threshold), seed, start)

@@ -53,8 +53,8 @@ from plume_pilot.experiment.workers import (
     Job,
     run_jobs_in_workers,
 )
+from plume_pilot.threshold import world_threshold
 from sim.config import WorldConfig
-from sim.plume import reference_threshold
 
 __all__ = [
     "FieldWorld",
@@ -78,7 +78,7 @@ def velocity_snapshot(
 ) -> dict:
     """Fig. 2 data: the wind on a grid and the puff centres of field 0 of ``group`` at ``t_s``
     (``threshold``: the detector's, which decides when puffs retire; default the world's)."""
-    thr = reference_threshold(world.plume) if threshold is None else threshold
+    thr = world_threshold(world) if threshold is None else threshold
     wind_ss = field_streams(field_seed_sequence(seed, group, 0))[0]
     wind, puffs = make_plume(world, [wind_ss], duration_s, thr)
     dt = world.dt_s

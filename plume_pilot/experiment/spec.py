@@ -7,7 +7,7 @@ runs ``n_fields`` independent wind/plume fields with ``fliers_per_field`` fliers
 
 The odour sensor's threshold has one owner, the detector: the file's ``sensor:`` section
 (or a ``sensor.*`` key in a sweep). Left unset it is the world's reference threshold
-(``sim.plume.reference_threshold`` of the group's plume), filled in here per group.
+(``plume_pilot.threshold.sensor_in_world``), filled in here per group.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ from plume_common import dataconf
 from plume_common.dataconf import ConfigError
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
+from plume_pilot.threshold import sensor_in_world
 from sim.config import WorldConfig
-from sim.plume import reference_threshold
 
 # Sections a dotted override key may start with.
 _SECTIONS = ("wind", "plume", "dt_s", "navigator", "sensor")
@@ -192,7 +192,7 @@ def _build(
     n = dataconf.from_dict(NavigatorParams, nav, source=source, prefix=f"{section}.navigator")
     base = {f.name: getattr(spec.sensor, f.name) for f in dataclasses.fields(DetectorParams)}
     d = dataconf.from_dict(DetectorParams, {**base, **sensor}, source=source, prefix=f"{section}.sensor")
-    return w, n, d.with_threshold(reference_threshold(w.plume))
+    return w, n, sensor_in_world(d, w)
 
 
 def resolve_groups(spec: ExperimentSpec, source: str = "") -> list[Group]:
@@ -295,7 +295,7 @@ def resolved_config(spec: ExperimentSpec, groups: list[Group], seed: int) -> dic
         "shared_defaults": {
             "world": _jsonable(world),
             "navigator": _jsonable(NavigatorParams()),
-            "sensor": _jsonable(DetectorParams().with_threshold(reference_threshold(world.plume))),
+            "sensor": _jsonable(sensor_in_world(None, world)),
         },
         "groups": [
             {

@@ -34,8 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from plume_pilot.threshold import world_threshold
 from sim.config import WorldConfig
-from sim.plume import fluctuation_hold_s, puff_sigmas, reference_threshold, spread_coefficients
+from sim.plume import fluctuation_hold_s, puff_sigmas, spread_coefficients
 
 # Age quadrature: steps of this fraction of a puff's downwind spread (over U), so the
 # integrand is resolved at every age; ages from _AGE_MIN_S (younger puffs only matter
@@ -119,7 +120,7 @@ def backdrop(
     x = np.linspace(x_lim[0], x_lim[1], nx)
     y = np.linspace(-y_half, y_half, ny)
     c = mean_concentration(world, x, y, world.plume.source_height_m)
-    thr = reference_threshold(world.plume)
+    thr = world_threshold(world)
     lo, hi = _LOG_RANGE
     im = ax.pcolormesh(
         x, y, np.log10(np.maximum(c / thr, 10**lo / 10)), shading="auto", cmap="Greens", vmin=lo, vmax=hi

@@ -21,8 +21,9 @@ from pathlib import Path
 
 from plume_common import resources
 from plume_pilot.flight import fly_mission
-from plume_pilot.mission import Mission, MissionResult, MissionRunner, fill_threshold, load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
+from plume_pilot.mission import Mission, MissionResult, MissionRunner, load_mission
+from plume_pilot.sitl import load_scenario
+from plume_pilot.threshold import mission_in_world, world_threshold
 from plume_pilot.vehicle import Vehicle
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.process import SitlProcess, read_truth
@@ -92,7 +93,7 @@ class SitlHandle:
 
     def threshold(self) -> float:
         """The detection threshold of the scenario's world (for missions that leave it)."""
-        return world_threshold(load_scenario(self.scenario_path))
+        return world_threshold(load_scenario(self.scenario_path).world)
 
     def vehicle(self, **kwargs) -> MavlinkVehicle:
         """A lockstep pilot backend for this SITL (not yet connected)."""
@@ -170,7 +171,7 @@ def fly_against_sitl(
     (``trajectory.csv``, ``summary.json``) in ``log_dir`` (default: the SITL's workdir);
     ``stop_event`` is its in-process Ctrl-C."""
     m = mission if isinstance(mission, Mission) else load_mission(resources.resolve(mission))
-    m = fill_threshold(m, sitl.threshold())
+    m = mission_in_world(m, load_scenario(sitl.scenario_path).world)
     out = Path(log_dir) if log_dir is not None else sitl.workdir / "flight"
     out.mkdir(parents=True, exist_ok=True)
     vehicle = sitl.vehicle(tlog=out / "flight.tlog")
