@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.plume import reference_threshold
+from sim.sitl import imu
 from sim.sitl import modes as M
 from sim.sitl.battery import Battery
 from sim.sitl.estimators import OdourSensor, WindEstimator
@@ -152,6 +153,8 @@ class Telemetry:
             "TIMESYNC": self.timesync_request,
             "AUTOPILOT_VERSION": self.autopilot_version,
         }
+        if self.px4:  # on request only, as PX4's onboard link (ArduPilot's is not modelled)
+            self.builders["HIGHRES_IMU"] = self.highres_imu
         # Message id -> stream / on-request builder name.
         self.names_by_id: dict[int, str] = {}
         for name in self.builders:
@@ -408,6 +411,11 @@ class Telemetry:
         return self.mav.named_value_float_encode(
             self.clock.time_boot_ms, b"ODOR", self.odour_response.read(self.clock.t_s)
         )
+
+    def highres_imu(self):
+        st = self.s
+        alt_m = self.scenario.home.alt_m - st.pos[2]
+        return imu.highres_imu(self.mav, self.clock.t_us, st.acc, st.yaw_rad, st.yaw_rate_rad_s, alt_m)
 
     def timesync_request(self):
         return self.mav.timesync_encode(0, self.clock.t_us * 1000)
