@@ -1,0 +1,361 @@
+"""MAVSDK-Python's own examples against ``plume-pilot sitl --autopilot px4``: the table in
+``docs/mavsdk_examples.md``.
+
+``python docs/mavsdk_examples.py EXAMPLES_DIR --python PY [--only NAME ...]``
+
+EXAMPLES_DIR is MAVSDK-Python's ``examples/`` (a checkout of github.com/mavlink/MAVSDK-Python);
+PY is an interpreter with the MAVSDK-Python package those examples are written for (the
+gRPC-based ``mavsdk<4``, which brings its own ``mavsdk_server``; the examples also import
+``anyio`` and ``tqdm``: ``python3 -m venv V && V/bin/pip install 'mavsdk<4' anyio tqdm``).
+Run it with ``nice`` beside other work: each example flies in real time. Each runs in a fresh
+copy of EXAMPLES_DIR, changed in one thing only, its connection URL (``udpin://0.0.0.0:14540``,
+a serial port, or the default of a bare ``connect()``), which becomes a free loopback UDP port
+that a freshly started SITL (real time, default scenario) sends to. Verdicts:
+
+- pass: it exited 0 with no traceback; an example that never ends by itself (a telemetry
+  printer, a control loop) passes when it ran ``window_s`` without a traceback and printed
+  what it exists to print (``FOREVER``).
+- fail: the first error line (the exception, or a timeout with the last line printed).
+- hardware: the example drives a device no SITL has (``HARDWARE``); it is not run.
+- api-mismatch: the interpreter's ``mavsdk`` is the 4.x native binding, whose API differs.
+
+Results go to ``docs/mavsdk_examples.json`` as each example finishes (``--only`` re-runs some
+and keeps the rest), and the table is written from it. Nothing is sent anywhere but 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+DOCS = REPO / "docs"
+URL_PATTERNS = (
+    re.compile(r"udpin://0\.0\.0\.0:14540"),
+    re.compile(r"serial:///dev/ttyACM0:57600"),
+)
+BARE_CONNECT = re.compile(r"drone\.connect\(\)")
+
+# What each hardware-only example needs; the rule: a payload or sensor device (camera, gimbal,
+# gripper, winch), an RTK base station, ADS-B traffic, a keyboard, or a file only a
+# flight controller board carries. None of these is a SITL's to model.
+HARDWARE = {
+    "camera.py": "a MAVLink camera component (MAV_TYPE_CAMERA)",
+    "camera_params.py": "a MAVLink camera component with its parameters, and keyboard input",
+    "gimbal.py": "a gimbal device (GIMBAL_MANAGER_*)",
+    "gripper.py": "a gripper (MAV_CMD_DO_GRIPPER on a payload)",
+    "winch.py": "a winch (MAV_CMD_DO_WINCH on a payload)",
+    "rtk_base_ublox.py": "a u-blox RTK base station on a serial port",
+    "transponder.py": "an ADS-B receiver (ADSB_VEHICLE traffic)",
+    "px4_ev_automation_keyboard.py": "a keyboard (and an external-vision source)",
+    "ftp_download_file.py": "/etc/extras/px4_io-v2_default.bin, on a Pixhawk's ROMFS only",
+}
+
+# Examples that never end by themselves: (seconds to run, what stdout must show by then,
+# each pattern somewhere, in any order).
+FOREVER = {
+    "telemetry.py": (30.0, (r"Battery: ", r"GPS info: ", r"In air: ", r"Position: ")),
+    "telemetry_flight_mode.py": (20.0, (r"FlightMode: ",)),
+    "telemetry_is_armed_is_in_air.py": (20.0, (r"Is_armed: ", r"Is_in_air: ")),
+    # PX4 sends no STATUSTEXT while it sits on the ground: connecting is all it can show.
+    "telemetry_status_text.py": (20.0, (r"-- Connected to drone!",)),
+    "highres_imu.py": (20.0, (r"HIGHRES_IMU \(105\)\nTime \(us\): \d+",)),
+    "mavlink_direct_receive.py": (20.0, (r"ATTITUDE from 1/1:",)),
+    "manual_control.py": (40.0, (r"-- Starting manual control",)),
+    "px4_ev_automation.py": (40.0, (r"Setting EV params",)),
+    "goto.py": (40.0, (r"Staying connected",)),
+    # An interactive shell: it is typed `ver all` and must print the autopilot's answer.
+    "shell.py": (20.0, (r"HW arch: ",)),
+}
+# Failures that changes under way elsewhere in the SITL address (noted in the table).
+NOTES = {
+    "manual_control.py": "MANUAL_CONTROL is being added to the SITL separately",
+    "offboard_attitude.py": "SET_ATTITUDE_TARGET is being added to the SITL separately",
+    "calibration.py": "MAV_CMD_PREFLIGHT_CALIBRATION is being added to the SITL separately",
+    "failure_injection.py": "MAV_CMD_INJECT_FAILURE is being added to the SITL separately",
+    "follow_me_example.py": "PX4's AUTO.FOLLOW_TARGET mode and FOLLOW_TARGET input are not modelled",
+    "shell.py": "the example's own bug: run() returns right after add_reader, so asyncio.run "
+    "closes the loop before stdin is read, whatever the autopilot (the SITL's shell answers "
+    "`ver all`: tests/test_sitl_shell.py)",
+}
+# Wall-clock bounds longer than --timeout-s: the CSV trajectory alone lasts 127 s.
+TIMEOUT_S = {"offboard_from_csv.py": 240.0}
+STDIN = {"shell.py": "ver all\n"}
+PARAM_FILE = "# Onboard parameters\n1\t1\tMPC_XY_VEL_MAX\t8.000000\t9\n"
+ARGS = {"upload_params.py": lambda url: [url, "upload.params"]}
+# An example that names a running mavsdk_server (``System(mavsdk_server_address=...)``) is
+# meant to be run beside one started by hand: the runner starts the binding's own, on the
+# example's gRPC port 50051, with the loopback URL.
+REMOTE_SERVER = re.compile(r"System\(mavsdk_server_address=")
+MIGRATION_HINT = "Since v4, the 'mavsdk' package is the native MAVSDK binding"
+
+
+def examples_in(root: Path) -> list[Path]:
+    """Every example script under ``root`` (its own folder and one level of sub-folders)."""
+    found = sorted(root.glob("*.py")) + sorted(root.glob("*/*.py"))
+    return [p for p in found if not p.name.startswith("_")]
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rewrite_url(source: str, url: str) -> tuple[str, int]:
+    """The example with its connection URL replaced by ``url``, and how many were replaced."""
+    count = 0
+    for pat in URL_PATTERNS:
+        source, n = pat.subn(url, source)
+        count += n
+    source, n = BARE_CONNECT.subn(f'drone.connect(system_address="{url}")', source)
+    return source, count + n
+
+
+def stop(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """Stop ``proc`` and everything it started (its own process group)."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+
+
+def first_error(out: str, err: str) -> str:
+    """The exception line of the first traceback, else the last line written to stderr."""
+    for text in (err, out):
+        lines = text.splitlines()
+        for i, line in enumerate(lines):
+            if line.startswith("Traceback"):
+                for tail in lines[i + 1 :]:
+                    if tail and not tail.startswith((" ", "\t", "Traceback")):
+                        return tail.strip()
+    tail = [ln for ln in err.splitlines() if ln.strip()]
+    return tail[-1].strip() if tail else ""
+
+
+def last_line(out: str) -> str:
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    return lines[-1].strip()[:160] if lines else "(nothing printed)"
+
+
+def run_one(
+    script: Path, root: Path, python: str, timeout_s: float, sitl: list[str], logs: Path | None
+) -> dict:
+    """Run one example against its own SITL and return its verdict."""
+    rel = script.relative_to(root).as_posix()
+    name = script.name
+    if name in HARDWARE:
+        return {"example": rel, "verdict": "hardware", "reason": HARDWARE[name]}
+    port = free_udp_port()
+    url = f"udpin://127.0.0.1:{port}"
+    with tempfile.TemporaryDirectory(prefix="mavsdk-example-") as tmp:
+        work = Path(tmp) / "examples"
+        shutil.copytree(root, work)
+        target = work / rel
+        source, replaced = rewrite_url(script.read_text(), url)
+        target.write_text(source)
+        (target.parent / "upload.params").write_text(PARAM_FILE)
+        args = ARGS[name](url) if name in ARGS else []
+        sitl_err = open(Path(tmp) / "sitl.err", "w+")
+        sitl_proc = subprocess.Popen(
+            [*sitl, "--autopilot", "px4", "--mavlink", f"udpout:127.0.0.1:{port}"],
+            cwd=REPO,
+            stdout=subprocess.DEVNULL,
+            stderr=sitl_err,
+            start_new_session=True,
+        )
+        server = None
+        try:
+            binary = mavsdk_server_of(python) if REMOTE_SERVER.search(source) else None
+            if binary is not None:
+                server = subprocess.Popen(
+                    [binary, "-p", "50051", url],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+            window_s, expect = FOREVER.get(name, (TIMEOUT_S.get(name, timeout_s), None))
+            started = time.monotonic()
+            # Typed input goes down a pipe kept open while it runs (an interactive example
+            # reads until end of input, and would spin on an early one).
+            stdin_r, stdin_w = os.pipe()
+            os.write(stdin_w, STDIN.get(name, "").encode())
+            ex = subprocess.Popen(
+                [python, target.name, *args],
+                cwd=target.parent,
+                stdin=stdin_r,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                start_new_session=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"},  # what it printed survives a kill
+            )
+            timed_out = False
+            try:
+                out, err = ex.communicate(timeout=window_s)
+            except subprocess.TimeoutExpired:
+                timed_out = True
+                stop(ex)
+                out, err = ex.communicate()
+            finally:
+                os.close(stdin_r)
+                os.close(stdin_w)
+            if logs is not None:
+                logs.mkdir(parents=True, exist_ok=True)
+                (logs / f"{name}.out").write_text(out)
+                (logs / f"{name}.err").write_text(err)
+            elapsed_s = time.monotonic() - started
+        finally:  # never leave a SITL or a mavsdk_server running
+            if server is not None:
+                stop(server)
+            stop(sitl_proc)
+        sitl_err.seek(0)
+        sitl_tail = sitl_err.read().strip().splitlines()[-1:] if sitl_proc.returncode else []
+        sitl_err.close()
+    verdict, reason = judge(name, ex.returncode, out, err, timed_out, window_s, expect)
+    if replaced == 0 and "invalid://" not in source:
+        verdict, reason = "fail", "no connection URL found to rewrite"
+    row = {"example": rel, "verdict": verdict, "reason": reason, "elapsed_s": round(elapsed_s, 1)}
+    if sitl_tail:
+        row["sitl"] = f"SITL exited {sitl_proc.returncode}: {sitl_tail[0][:160]}"
+    return row
+
+
+def judge(
+    name: str, rc: int, out: str, err: str, timed_out: bool, window_s: float, expect: tuple | None
+) -> tuple[str, str]:
+    """pass / fail / api-mismatch, and why."""
+    if MIGRATION_HINT in err:
+        return "api-mismatch", first_error(out, err)[:200]
+    traceback = "Traceback" in err or "Traceback" in out
+    if traceback:
+        return "fail", first_error(out, err)[:200]
+    if expect is not None:
+        if not timed_out and rc != 0:
+            return "fail", f"exit {rc}: {first_error(out, err)[:160]}"
+        missing = [pat for pat in expect if re.search(pat, out) is None]
+        if missing:
+            return "fail", f"never printed /{missing[0][:40]}/ in {window_s:.0f} s; last: {last_line(out)}"
+        how = "ran" if timed_out else "ended after less than"
+        return "pass", f"{how} {window_s:.0f} s with no error; last: {last_line(out)}"
+    if timed_out:
+        return "fail", f"timeout after {window_s:.0f} s; last: {last_line(out)}"
+    if rc != 0:
+        return "fail", f"exit {rc}: {first_error(out, err)[:160]}"
+    return "pass", f"exit 0; last: {last_line(out)}"
+
+
+def write_table(results: dict, meta: dict, path: Path) -> None:
+    counts: dict[str, int] = {}
+    for row in results.values():
+        counts[row["verdict"]] = counts.get(row["verdict"], 0) + 1
+    order = ("pass", "fail", "hardware", "api-mismatch")
+    summary = ", ".join(f"{counts.get(k, 0)} {k}" for k in order)
+    lines = [
+        "# MAVSDK-Python's examples against `plume-pilot sitl --autopilot px4`",
+        "",
+        "Written by `docs/mavsdk_examples.py` (its docstring has the rules: what passes, what",
+        "needs hardware, the one change made to each example). Every example ran unmodified",
+        "but for its connection URL, each against its own freshly started SITL in real time;",
+        "`upload_params.py` got its two arguments (the URL, a one-line parameter file),",
+        "`shell.py` was typed `ver all`, and `ftp_list_dir.py`, written for a mavsdk_server",
+        "started by hand, got one (the binding's own, on the loopback URL).",
+        "",
+        f"- examples: MAVSDK-Python `examples/` at commit `{meta.get('commit', '?')}`",
+        f"- binding: `{meta.get('binding', '?')}`",
+        f"- command: `{meta.get('command', '?')}`",
+        f"- run: {meta.get('date', '?')}",
+        "",
+        f"**{len(results)} examples: {summary}.**",
+        "",
+        "| example | verdict | reason |",
+        "| --- | --- | --- |",
+    ]
+    for key in sorted(results):
+        row = results[key]
+        reason = row["reason"].replace("|", "\\|")
+        if row.get("note"):
+            reason += f" — {row['note']}"
+        lines.append(f"| `{row['example']}` | {row['verdict']} | {reason} |")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def mavsdk_server_of(python: str) -> str | None:
+    """The gRPC binding's bundled mavsdk_server (the 4.x native binding has none)."""
+    code = "import mavsdk, os; print(os.path.join(os.path.dirname(mavsdk.__file__), 'bin'))"
+    res = subprocess.run([python, "-c", code], capture_output=True, text=True, check=True)
+    binary = Path(res.stdout.strip()) / "mavsdk_server"
+    return str(binary) if binary.is_file() else None
+
+
+def binding_of(python: str) -> str:
+    code = "import importlib.metadata as m; print('mavsdk', m.version('mavsdk'))"
+    res = subprocess.run([python, "-c", code], capture_output=True, text=True)
+    return res.stdout.strip() or f"unknown ({res.stderr.strip()[-120:]})"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("examples", type=Path, help="MAVSDK-Python's examples/ directory")
+    ap.add_argument("--python", required=True, help="interpreter with the examples' mavsdk")
+    ap.add_argument("--only", nargs="*", default=None, help="example file names to (re)run")
+    ap.add_argument("--timeout-s", type=float, default=90.0)
+    ap.add_argument("--results", type=Path, default=DOCS / "mavsdk_examples.json")
+    ap.add_argument("--table", type=Path, default=DOCS / "mavsdk_examples.md")
+    ap.add_argument("--logs", type=Path, default=None, help="keep each example's output here")
+    ap.add_argument("--commit", default="?", help="the examples' MAVSDK-Python commit")
+    args = ap.parse_args(argv)
+    if not args.examples.is_dir():
+        print(f"mavsdk_examples: {args.examples}: not a directory", file=sys.stderr)
+        return 2
+    found = shutil.which(args.python)
+    if found is None:
+        print(f"mavsdk_examples: --python {args.python}: no such interpreter", file=sys.stderr)
+        return 2
+    args.python = str(Path(found).absolute())  # examples run in their own directory
+    scripts = examples_in(args.examples)
+    if args.only:
+        unknown = set(args.only) - {p.name for p in scripts}
+        if unknown:
+            print(f"mavsdk_examples: --only: no such example {sorted(unknown)}", file=sys.stderr)
+            return 2
+        scripts = [p for p in scripts if p.name in args.only]
+    store = json.loads(args.results.read_text()) if args.results.exists() else {}
+    results = store.get("results", {}) if args.only else {}
+    sitl = [str(Path(sys.executable).parent / "plume-pilot"), "sitl"]
+    meta = {
+        "commit": args.commit,
+        "binding": binding_of(args.python),
+        "command": " ".join(["python", "docs/mavsdk_examples.py", *(argv or sys.argv[1:])]),
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+    for script in scripts:
+        row = run_one(script, args.examples, args.python, args.timeout_s, sitl, args.logs)
+        if script.name in NOTES and row["verdict"] == "fail":
+            row["note"] = NOTES[script.name]
+        results[row["example"]] = row
+        print(f"{row['example']}: {row['verdict']}: {row['reason']}", flush=True)
+        args.results.write_text(json.dumps({"meta": meta, "results": results}, indent=1) + "\n")
+        write_table(results, meta, args.table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
