@@ -32,6 +32,7 @@ from sim.sitl.commands import CommandHandler
 from sim.sitl.estimators import OdourSensor, WindEstimator
 from sim.sitl.fence import Fence
 from sim.sitl.flight_log import LOG_NAME, FlightLog
+from sim.sitl.follow_target import FollowTarget
 from sim.sitl.ftp import Ftp
 from sim.sitl.kinematics import VehicleState
 from sim.sitl.log_transfer import LogTransfer
@@ -164,6 +165,8 @@ class Autopilot:
         )
         self.log_transfer = LogTransfer(flavour, self.out, self.flight_log)
         self.shell = Shell(flavour, self.out, M.FLIGHT_SW_VERSION[M.PX4])
+        if flavour == M.PX4:
+            self.modes.follow = FollowTarget(self.vehicle, self.params, self.clock, scenario.home)
         self.commands = CommandHandler(
             flavour,
             scenario,
@@ -174,7 +177,7 @@ class Autopilot:
             self.clock,
             self.out,
             self.mission,
-            (self.ftp, self.log_transfer, self.shell),
+            (self.ftp, self.log_transfer, self.shell, self.modes.follow),
         )
         self.takeover_done = False
         self.link_was_up = True

@@ -76,6 +76,7 @@ class ModeMachine:
         # closer than home (the autopilot sets the chooser).
         self.rtl_destination: Callable[[], tuple[float, float]] = lambda: state.home_ned[:2]
         self.rtl_ne = state.home_ned[:2]
+        self.follow = None  # PX4's follow-target (follow_target.FollowTarget), set by the autopilot
         # DO_ORBIT: centre (n, e), down, radius (m, > 0 clockwise), tangential speed (m/s).
         self.orbit: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 1.0, 1.0)
         self.takeoff_target_d: float | None = None
@@ -121,6 +122,8 @@ class ModeMachine:
         elif beh is Behaviour.RTL:
             self.rtl_phase = "climb"
             self.rtl_ne = self.rtl_destination()
+        elif beh is Behaviour.FOLLOW and self.follow is not None:
+            self.follow.start()
         if mode is not Mode.GUIDED:
             self.guided_takeoff = False
         if beh is not Behaviour.TAKEOFF and not self.guided_takeoff:
@@ -350,6 +353,8 @@ class ModeMachine:
             return self.mission.velocity(tau)
         if beh is Behaviour.ORBIT:
             return self._orbit_velocity(tau)
+        if beh is Behaviour.FOLLOW and self.follow is not None:
+            return self.follow.velocity(tau)
         if (
             beh in _STEERED
             and self.setpoint is not None

@@ -32,6 +32,7 @@ class Behaviour(Enum):
     GUIDED = "guided"  # ArduPilot
     MISSION = "mission"  # the uploaded mission (mission_flight.MissionFlight)
     ORBIT = "orbit"  # PX4 DO_ORBIT: circle a centre
+    FOLLOW = "follow"  # PX4 AUTO.FOLLOW_TARGET (follow_target.FollowTarget)
 
 
 class Mode(Enum):
@@ -47,6 +48,7 @@ class Mode(Enum):
     AUTO_MISSION = (PX4, "AUTO.MISSION", 4, 4, Behaviour.MISSION)
     AUTO_RTL = (PX4, "AUTO.RTL", 4, 5, Behaviour.RTL)
     AUTO_LAND = (PX4, "AUTO.LAND", 4, 6, Behaviour.LAND)
+    AUTO_FOLLOW_TARGET = (PX4, "AUTO.FOLLOW_TARGET", 4, 8, Behaviour.FOLLOW)
     OFFBOARD = (PX4, "OFFBOARD", 6, 0, Behaviour.OFFBOARD)
     # NAVIGATION_STATE_ORBIT is reported as POSCTL sub mode 1 (PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT);
     # only DO_ORBIT enters it (a mode request for POSCTL/1 is POSCTL).
