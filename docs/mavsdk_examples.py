@@ -262,7 +262,7 @@ def judge(
     return "pass", f"exit 0; last: {last_line(out)}"
 
 
-def write_table(results: dict, meta: dict, path: Path) -> None:
+def write_table(results: dict, meta: dict, runs: list[dict], path: Path) -> None:
     counts: dict[str, int] = {}
     for row in results.values():
         counts[row["verdict"]] = counts.get(row["verdict"], 0) + 1
@@ -280,8 +280,7 @@ def write_table(results: dict, meta: dict, path: Path) -> None:
         "",
         f"- examples: MAVSDK-Python `examples/` at commit `{meta.get('commit', '?')}`",
         f"- binding: `{meta.get('binding', '?')}`",
-        f"- command: `{meta.get('command', '?')}`",
-        f"- run: {meta.get('date', '?')}",
+        *(f"- {run['date']}: `{run['command']}`" for run in runs),
         "",
         f"**{len(results)} examples: {summary}.**",
         "",
@@ -339,21 +338,24 @@ def main(argv: list[str] | None = None) -> int:
         scripts = [p for p in scripts if p.name in args.only]
     store = json.loads(args.results.read_text()) if args.results.exists() else {}
     results = store.get("results", {}) if args.only else {}
+    runs = store.get("runs", []) if args.only else []
     sitl = [str(Path(sys.executable).parent / "plume-pilot"), "sitl"]
-    meta = {
-        "commit": args.commit,
-        "binding": binding_of(args.python),
-        "command": " ".join(["python", "docs/mavsdk_examples.py", *(argv or sys.argv[1:])]),
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-    }
+    meta = {"commit": args.commit, "binding": binding_of(args.python)}
+    runs.append(
+        {
+            "command": " ".join(["python", "docs/mavsdk_examples.py", *(argv or sys.argv[1:])]),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        }
+    )
     for script in scripts:
         row = run_one(script, args.examples, args.python, args.timeout_s, sitl, args.logs)
         if script.name in NOTES and row["verdict"] == "fail":
             row["note"] = NOTES[script.name]
         results[row["example"]] = row
         print(f"{row['example']}: {row['verdict']}: {row['reason']}", flush=True)
-        args.results.write_text(json.dumps({"meta": meta, "results": results}, indent=1) + "\n")
-        write_table(results, meta, args.table)
+        store = {"meta": meta, "runs": runs, "results": results}
+        args.results.write_text(json.dumps(store, indent=1) + "\n")
+        write_table(results, meta, runs, args.table)
     return 0
 
 
