@@ -18,7 +18,7 @@ from experiment_util import TINY
 import plume_pilot.campaign.runner as campaign_runner
 from plume_common import resources
 from plume_pilot.campaign import load_campaign
-from plume_pilot.campaign.store import _FULL_EXTRA, _MEASURES, KINDS
+from plume_pilot.campaign.store import _FULL_EXTRA, _MEASURES, KINDS, kinds
 from plume_pilot.cli import main
 
 
@@ -109,7 +109,7 @@ def test_campaign_stops_at_a_flight_whose_logs_did_not_fit_keeping_the_others(
     assert sorted(p.name for p in (out / "parts").iterdir()) == ["f0000.json"]  # flight 2 never started
     rows = (out / "flights.csv").read_text().splitlines()
     assert len(rows) == 2 and rows[1].startswith("0,")
-    assert set(KINDS) <= set(json.loads((out / "parts" / "f0000.json").read_text()))
+    assert set(kinds(c)) <= set(json.loads((out / "parts" / "f0000.json").read_text()))
 
 
 def test_campaign_store_on_a_full_disk_keeps_the_parts_it_wrote(

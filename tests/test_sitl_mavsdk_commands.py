@@ -114,7 +114,10 @@ def test_mavsdk_offboard_attitude_tilts_the_px4_flavour_forward(tmp_path):
             return v.velocity.north_m_s * math.cos(yaw) + v.velocity.east_m_s * math.sin(yaw)
 
         p = pv.wait(lambda v: ahead(v) > 1.5, 20, "1.5 m/s forward")
-        assert -p.position.down_m == pytest.approx(2.0, abs=0.15)
+        # Thrust is open loop here (no altitude hold in attitude control): the height drifts
+        # with the wall-clock time between the targets in --speed mode, a little more when the
+        # machine is loaded (2.15 m seen). It neither climbed away nor fell.
+        assert -p.position.down_m == pytest.approx(2.0, abs=0.4)
         off.set_attitude(Attitude(0.0, 0.0, yaw_deg, 0.5))
         off.stop()
         mode.wait(lambda v: v == FlightMode.HOLD, 10, "Hold after offboard stop")
