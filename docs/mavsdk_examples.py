@@ -78,13 +78,10 @@ FOREVER = {
     # An interactive shell: it is typed `ver all` and must print the autopilot's answer.
     "shell.py": (20.0, (r"HW arch: ",)),
 }
-# Failures that changes under way elsewhere in the SITL address (noted in the table).
+# Why a failure fails (noted in the table).
 NOTES = {
-    "manual_control.py": "MANUAL_CONTROL is being added to the SITL separately",
-    "offboard_attitude.py": "SET_ATTITUDE_TARGET is being added to the SITL separately",
-    "calibration.py": "MAV_CMD_PREFLIGHT_CALIBRATION is being added to the SITL separately",
-    "failure_injection.py": "MAV_CMD_INJECT_FAILURE is being added to the SITL separately",
-    "follow_me_example.py": "PX4's AUTO.FOLLOW_TARGET mode and FOLLOW_TARGET input are not modelled",
+    "calibration.py": "the SITL runs gyro and level calibration only; the example's accelerometer "
+    "calibration (six orientations by hand on PX4) is not run, which MAVSDK reports as COMMAND_DENIED",
     "shell.py": "the example's own bug: run() returns right after add_reader, so asyncio.run "
     "closes the loop before stdin is read, whatever the autopilot (the SITL's shell answers "
     "`ver all`: tests/test_sitl_shell.py)",
