@@ -23,7 +23,6 @@ vehicle's clock was known) are discarded.
 from __future__ import annotations
 
 import abc
-import json
 import socket
 import sys
 import threading
@@ -39,6 +38,7 @@ from plume_pilot.sensors.readings import (
     Reading,
     _json_number,
     _number,
+    datagram_fields,
     line_fields,
 )
 from plume_pilot.sensors.wind import parse_wind_datagram, parse_wind_line
@@ -68,15 +68,7 @@ def parse_line(raw: bytes) -> Reading | None:
 
 def parse_datagram(raw: bytes) -> Reading:
     """One UDP datagram -> a reading: ``{"value": <number>, "t_s": <number, optional>}``."""
-    if len(raw) > MAX_DATAGRAM_BYTES:
-        raise MalformedReading(f"datagram longer than {MAX_DATAGRAM_BYTES} bytes")
-    try:
-        obj = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        raise MalformedReading(f"not JSON: {raw[:40]!r}") from None
-    if not isinstance(obj, dict) or "value" not in obj:
-        raise MalformedReading(f'expected a JSON object with "value", got {raw[:40]!r}')
-    t = _json_number(obj, "t_s") if obj.get("t_s") is not None else None
+    obj, t = datagram_fields(raw, ("value",))
     return Reading(_json_number(obj, "value"), t)
 
 

@@ -3,6 +3,7 @@ numbers that must be finite); the formats are in :mod:`.input` (odour) and :mod:
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from dataclasses import dataclass
@@ -59,3 +60,18 @@ def line_fields(raw: bytes) -> tuple[str, list[str]] | None:
     if not text:
         return None
     return text, _SEPARATORS.split(text)
+
+
+def datagram_fields(raw: bytes, keys: tuple[str, ...]) -> tuple[dict, float | None]:
+    """One UDP datagram -> its JSON object, holding every one of ``keys``, and its optional
+    sensor time ``t_s``. Too long, not JSON, not such an object: :class:`MalformedReading`."""
+    if len(raw) > MAX_DATAGRAM_BYTES:
+        raise MalformedReading(f"datagram longer than {MAX_DATAGRAM_BYTES} bytes")
+    try:
+        obj = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        raise MalformedReading(f"not JSON: {raw[:40]!r}") from None
+    if not isinstance(obj, dict) or any(k not in obj for k in keys):
+        named = " and ".join(f'"{k}"' for k in keys)
+        raise MalformedReading(f"expected a JSON object with {named}, got {raw[:40]!r}")
+    return obj, (_json_number(obj, "t_s") if obj.get("t_s") is not None else None)

@@ -24,11 +24,11 @@ from __future__ import annotations
 import json
 
 from plume_pilot.sensors.readings import (
-    MAX_DATAGRAM_BYTES,
     MalformedReading,
     Reading,
     _json_number,
     _number,
+    datagram_fields,
     line_fields,
 )
 
@@ -52,15 +52,7 @@ def parse_wind_line(raw: bytes) -> Reading | None:
 
 def parse_wind_datagram(raw: bytes) -> Reading:
     """One UDP datagram -> a reading: ``{"north_m_s": n, "east_m_s": e, "t_s": optional}``."""
-    if len(raw) > MAX_DATAGRAM_BYTES:
-        raise MalformedReading(f"datagram longer than {MAX_DATAGRAM_BYTES} bytes")
-    try:
-        obj = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        raise MalformedReading(f"not JSON: {raw[:40]!r}") from None
-    if not isinstance(obj, dict) or "north_m_s" not in obj or "east_m_s" not in obj:
-        raise MalformedReading(f'expected a JSON object with "north_m_s" and "east_m_s", got {raw[:40]!r}')
-    t = _json_number(obj, "t_s") if obj.get("t_s") is not None else None
+    obj, t = datagram_fields(raw, ("north_m_s", "east_m_s"))
     return Reading((_json_number(obj, "north_m_s"), _json_number(obj, "east_m_s")), t)
 
 
