@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from plume_pilot.campaign.spec import Campaign
-from plume_pilot.campaign.store import kinds, success_key
+from plume_pilot.campaign.store import baseline_kind, kinds, success_key
 from plume_pilot.report.tables import BOOTSTRAP_SEED, gain_interval, wilson_interval
 
 ARRIVALS = ("correct", "false", "missed", "none")
@@ -255,7 +255,7 @@ def markdown(summary: dict, campaign: Campaign, records: list[dict] | None = Non
             for k in summary["kinds"]:
                 lines.append(_row(f"{g['value']} {_KIND_LABEL[k]}", g[k], radii, ar))
     if records and len(campaign.cells) > 1:
-        base = "upwind_sitl" if "upwind_sitl" in summary["kinds"] else "upwind"
+        base = baseline_kind(summary["kinds"])
         r_max = max(float(r) for r in campaign.scenario.radii_m)
         lines += [
             "",

@@ -56,6 +56,12 @@ def kinds(campaign: Campaign) -> tuple[str, ...]:
     return KINDS if campaign.spec.sitl_baseline else KINDS[:3]
 
 
+def baseline_kind(flown: object) -> str:
+    """The straight-upwind baseline the full loop is compared with, of the kinds ``flown``:
+    the one through the full loop where there is one (only the strategy differs)."""
+    return "upwind_sitl" if "upwind_sitl" in flown else "upwind"
+
+
 # What a campaign writes in its directory (the store's files, then the report's).
 RUN_FILES = RunFiles(
     "campaign",

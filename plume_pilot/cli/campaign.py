@@ -160,6 +160,8 @@ def headline(out: Path) -> list[str]:
     and their paired difference (bootstrap 95 %), and the files written."""
     import json
 
+    from plume_pilot.campaign.store import baseline_kind
+
     lines = []
     try:
         s = json.loads((out / "summary.json").read_text())
@@ -171,8 +173,7 @@ def headline(out: Path) -> list[str]:
             f"arrival (the pilot's claim, judged by the truth): {a['correct']} correct, {a['false']} false, "
             f"{a['missed']} missed, {a['none']} none, of {s['flights']} flights"
         )
-        # The baseline flown through the full loop where there is one (only the strategy differs).
-        base = "upwind_sitl" if "upwind_sitl" in s["kinds"] else "upwind"
+        base = baseline_kind(s["kinds"])
         which = "straight upwind (SITL)" if base == "upwind_sitl" else "straight upwind"
         upwind = s["kinds"][base]
         for key, rate in s["success"].items():
