@@ -21,13 +21,21 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from plume_pilot.metrics import flight_metrics
-from plume_pilot.mission import SAMPLE_FIELDS, Mission, MissionResult, MissionRunner, Outcome, Sample
+from plume_pilot.mission import (
+    SAMPLE_FIELDS,
+    Mission,
+    MissionResult,
+    MissionRunner,
+    Outcome,
+    Sample,
+    sample_values,
+)
 from plume_pilot.navigation import Strategy
 from plume_pilot.vehicle import Vehicle, VehicleError
 
@@ -72,7 +80,7 @@ class FlightLog:
             raise OSError(self.error)  # the CSV could not even be opened: no flight without it
         if self._f is not None:
             try:
-                self._w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in asdict(s).values()])
+                self._w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in sample_values(s)])
                 self._f.flush()
             except OSError as e:
                 self._fail(e)

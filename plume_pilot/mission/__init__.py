@@ -20,7 +20,7 @@ from plume_pilot.mission.rules import (
     transit_velocity,
 )
 from plume_pilot.mission.runner import MissionRunner
-from plume_pilot.mission.sample import SAMPLE_FIELDS, MissionPhase, Sample
+from plume_pilot.mission.sample import SAMPLE_FIELDS, MissionPhase, Sample, sample_values
 from plume_pilot.mission.schema import (
     Action,
     Arrival,
@@ -97,4 +97,5 @@ __all__ = [
     "mission_from_dict",
     "sweep_waypoint",
     "transit_velocity",
+    "sample_values",
 ]

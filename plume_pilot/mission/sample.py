@@ -49,3 +49,10 @@ class Sample:
 
 
 SAMPLE_FIELDS = list(Sample.__dataclass_fields__)
+
+
+def sample_values(s: Sample) -> list:
+    """A sample's values in ``SAMPLE_FIELDS`` order: what ``dataclasses.asdict(s).values()``
+    gives for these scalar fields, without its recursive deep copy (a tenth of the pilot's
+    CPU per logged step)."""
+    return [getattr(s, f) for f in SAMPLE_FIELDS]

@@ -60,6 +60,8 @@ class World:
         self.frame = PlumeFrame(scenario.wind_from_deg, tuple(scenario.source_ned_m[:2]))
         self._sensor_rng = sensor_rng
         self._xy = np.zeros((1, 1, 2))
+        self._mean_t_s: float | None = None
+        self._mean_ned = (0.0, 0.0)
         # Mean wind at the plume's current time, refreshed when the plume steps (cheap reads).
         self.mean_ne = self.mean_wind_ned(0.0)
 
@@ -85,8 +87,13 @@ class World:
 
     def mean_wind_ned(self, t_s: float) -> tuple[float, float]:
         """Spatially uniform wind (U + U_g, V_m) at ``t_s`` as (north, east), m/s (blowing to)."""
+        # A pure function of t_s, asked two or three times per autopilot step at the same t_s
+        # (the wind estimator, the vehicle's wind, the plume step): the last answer is kept.
+        if t_s == self._mean_t_s:
+            return self._mean_ned
         m = self.wind.mean(t_s)[0]
-        return self.frame.vec_to_ned(float(m[0]), float(m[1]))
+        self._mean_t_s, self._mean_ned = t_s, self.frame.vec_to_ned(float(m[0]), float(m[1]))
+        return self._mean_ned
 
     def wind_at_vehicle_ned(self, t_s: float) -> tuple[float, float]:
         """Mean wind plus one turbulence sample (rms TI * U), (north, east) m/s."""
