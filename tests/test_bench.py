@@ -161,3 +161,24 @@ def test_bench_infotaxis_step_times_every_step(capsys: pytest.CaptureFixture) ->
     assert r["step budget (ms)"] == 100.0
     assert cli.main(["bench", "--infotaxis-step", "--infotaxis-flights", "0"]) == 2
     assert "--infotaxis-flights must be >= 1" in capsys.readouterr().err
+
+
+def test_bench_field_flights_reports_each_flights_ratio_and_cpu(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    from plume_pilot.bench import field_flight
+
+    flown = []
+
+    def fake_full_loop(flight, out, mode, speed, radius_m):  # the real one is a SITL flight
+        flown.append((flight.index, flight.seed, mode))
+        return {"sim_s": 100.0 * (flight.index + 1), "outcome": "arrived"}
+
+    monkeypatch.setattr(field_flight, "fly_full_loop", fake_full_loop)
+    res = field_flight.bench_field_flights(3, seed=9500)
+    assert flown == [(0, 9500, "lockstep"), (1, 9501, "lockstep"), (2, 9502, "lockstep")]
+    assert res["vehicle time per flight, median (s)"] == 200.0
+    assert res["real-time ratio, median (x)"] > 0
+    assert res["outcomes"] == "arrived, arrived, arrived"
+    assert cli.main(["bench", "--field-flights", "0"]) == 2
+    assert "--field-flights must be >= 1" in capsys.readouterr().err

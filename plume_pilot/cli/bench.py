@@ -122,6 +122,14 @@ def _register_soak(p: argparse.ArgumentParser) -> None:
     )
     i.add_argument("--infotaxis-step", action="store_true", help="run only this measurement")
     i.add_argument("--infotaxis-flights", type=int, default=3, help="flights timed (world seeds 0..)")
+    f = p.add_argument_group(
+        "full-loop field flights (--field-flights N)",
+        "Flies the first N flights of missions/campaign/field.yaml as the campaign flies them "
+        "(lockstep SITL subprocess, the real pilot over loopback UDP), one after another: wall "
+        "time, real-time ratio, and the CPU of the pilot and of the SITL per flight (medians).",
+    )
+    f.add_argument("--field-flights", type=int, metavar="N", help="run only this measurement, N flights")
+    f.add_argument("--field-seed", type=int, default=9500, help="world seed of the first flight")
     g.add_argument("--soak", action="store_true", help="run the robustness soak instead of the bench")
     g.add_argument("--frames", type=int, default=100_000, help="junk datagrams over the junk flights")
     g.add_argument("--flights", type=int, default=50, help="consecutive lockstep flights")
@@ -163,6 +171,16 @@ def run(args: argparse.Namespace) -> int:
             return 2
         _print_section(
             "the pilot's step with infotaxis", bench_infotaxis_step(args.infotaxis_flights), sys.stdout
+        )
+        return 0
+    if getattr(args, "field_flights", None) is not None:
+        from plume_pilot.bench.field_flight import bench_field_flights
+
+        if args.field_flights < 1:
+            print("plume-pilot bench: error: --field-flights must be >= 1", file=sys.stderr)
+            return 2
+        _print_section(
+            "full-loop field flights", bench_field_flights(args.field_flights, args.field_seed), sys.stdout
         )
         return 0
     if getattr(args, "vehicle_step", None):
