@@ -10,8 +10,6 @@ same seed share their worlds cell for cell.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +21,7 @@ from plume_common.sensor_presets import ODOUR_PRESETS
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, load_mission
 from plume_pilot.navigation import CastVariant, Strategy
+from plume_pilot.running.files import config_hash
 from plume_pilot.sitl import belief_reach_error, load_scenario
 from plume_pilot.threshold import mission_in_world
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
@@ -264,8 +263,7 @@ class Campaign:
         }
 
     def config_hash(self, sitl_mode: str) -> str:
-        cfg = {**self.config(), "sitl_mode": sitl_mode}
-        return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()
+        return config_hash({**self.config(), "sitl_mode": sitl_mode})
 
 
 def _resolve(k: str, v: Any, mission: Mission) -> Any:

@@ -24,8 +24,8 @@ from typing import Any, TextIO
 
 from plume_common.dataconf import ConfigError
 from plume_pilot.campaign.spec import Campaign
-from plume_pilot.experiment.store import atomic_write
-from plume_pilot.rundir import RunFiles, claim
+from plume_pilot.running.files import atomic_write
+from plume_pilot.running.rundir import RunFiles, claim
 
 # The measures of each of the three flights, as flights.csv columns (prefix per flight kind).
 _MEASURES = (

@@ -14,17 +14,16 @@ check that an ``--out`` holding a run is only resumed or replaced when asked.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import operator
-import os
 from pathlib import Path
 from typing import Any, TextIO
 
 from plume_common.dataconf import ConfigError
 from plume_pilot.experiment.spec import Batch, ExperimentSpec, Group, fmt_value, success_column
-from plume_pilot.rundir import RunFiles, claim
+from plume_pilot.running.files import atomic_write, config_hash
+from plume_pilot.running.rundir import RunFiles, claim
 
 # What an experiment run writes in its directory (the store's files, then the report's).
 RUN_FILES = RunFiles(
@@ -117,25 +116,6 @@ def batch_csv(rows: list[dict], spec: ExperimentSpec, group: Group, columns: lis
         for k in swept:
             r[k] = fmt_value(group.applied[k]) if k in group.applied else ""
     return row_csv(rows, columns, header=False)
-
-
-def atomic_write(path: Path, text: str) -> None:
-    """``path`` written whole or not at all (a temporary file, then a rename); a failed
-    write (disk full) leaves no temporary file and the old ``path`` as it was."""
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:
-            pass
-        raise
-
-
-def config_hash(cfg: dict) -> str:
-    return hashlib.sha256(json.dumps(cfg, sort_keys=True).encode()).hexdigest()
 
 
 class Store:
