@@ -176,7 +176,7 @@ def test_a_lost_worker_costs_only_its_flight(
     import functools
 
     from plume_pilot.campaign import runner
-    from plume_pilot.experiment.dask_backend import DaskBackend
+    from plume_pilot.running.dask_backend import DaskBackend
 
     marker = tmp_path / "killed"
     monkeypatch.setattr(runner, "flight_task", functools.partial(_kill_worker_once, str(marker), 1))

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from plume_pilot.experiment.dask_backend import DaskBackend
-from plume_pilot.experiment.workers import Dep, Interrupts, Job
+from plume_pilot.running.dask_backend import DaskBackend
+from plume_pilot.running.workers import Dep, Interrupts, Job
 
 
 class _Future:

@@ -15,7 +15,7 @@ import pytest
 distributed = pytest.importorskip("distributed")
 from plume_pilot.cli import main  # noqa: E402
 from plume_pilot.experiment import load_spec, run_experiment  # noqa: E402
-from plume_pilot.experiment.dask_backend import DaskBackend  # noqa: E402
+from plume_pilot.running.dask_backend import DaskBackend  # noqa: E402
 
 SMALL = """\
 name: small

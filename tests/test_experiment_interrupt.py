@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from plume_pilot.experiment import ExperimentInterrupted, Progress, load_spec, run_experiment
+from plume_pilot.experiment import Progress, load_spec, run_experiment
+from plume_pilot.running.workers import RunInterrupted
 
 SPEC = """\
 name: interrupt
@@ -38,7 +39,8 @@ seed: 11
 
 DRIVER = """
 import sys
-from plume_pilot.experiment import ExperimentInterrupted, Progress, load_spec, run_experiment
+from plume_pilot.experiment import Progress, load_spec, run_experiment
+from plume_pilot.running.workers import RunInterrupted
 spec, groups = load_spec(sys.argv[1])
 try:
     run_experiment(spec, groups, sys.argv[2], workers=2)
@@ -181,7 +183,7 @@ def test_interrupt_in_process_without_workers_keeps_batches_and_resumes(
     # Interrupted as the second batch (flights 13-24: six fliers and their baseline twins)
     # reports its last flights.
     prog = _SignalAt(2 * 24 * 6, at=24)
-    with pytest.raises(ExperimentInterrupted) as e:
+    with pytest.raises(RunInterrupted) as e:
         run_experiment(spec, groups, out, workers=1, progress=prog)
     prog.stream.close()
     assert e.value.signum == signal.SIGINT and "resume" in str(e.value)

@@ -1,4 +1,4 @@
-"""The local pool's queue (``experiment.workers.run_jobs_in_workers``): jobs whose
+"""The local pool's queue (``running.workers.run_jobs_in_workers``): jobs whose
 dependencies are met are queued in list order without waiting for the parent, so a parent
 busy with one result (writing a report) never leaves the workers idle."""
 
@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from plume_pilot.experiment.workers import Dep, Interrupts, Job, run_jobs_in_workers
+from plume_pilot.running.workers import Dep, Interrupts, Job, run_jobs_in_workers
 
 _TIMEOUT_S = 60.0
 

@@ -1,7 +1,7 @@
 """Campaign flights on a Dask cluster: ``plume-pilot campaign FILE --scheduler tcp://HOST:8786``.
 
 Each flight is one task on the cluster, submitted through the experiment's backend
-(:class:`~plume_pilot.experiment.dask_backend.DaskBackend`: one connection, tasks handed out
+(:class:`~plume_pilot.running.dask_backend.DaskBackend`: one connection, tasks handed out
 in flight order, a failing task fails the run naming it, a lost worker's flight flown again
 on another). On the worker the task flies the flight in a child process (a fresh
 interpreter started with ``subprocess.Popen``) in a temporary directory, and returns the
@@ -42,8 +42,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from plume_pilot.experiment.dask_backend import DaskBackend
-from plume_pilot.experiment.workers import Interrupts
+from plume_pilot.running.dask_backend import DaskBackend
+from plume_pilot.running.workers import Interrupts
 
 # How often a task looks at its child (a flight's end is seen this late at most), s.
 _WAIT_S = 0.05
@@ -65,12 +65,12 @@ def child_main(work_dir: str) -> int:
     """In the child process: ``fn(*args)`` from ``work_dir/task.pkl``, its result into
     ``work_dir/result.pkl`` (renamed into place when whole)."""
     from plume_pilot.campaign.flights import install_worker_handlers
-    from plume_pilot.experiment.workers import _die_with_parent
+    from plume_pilot.running.workers import die_with_parent
 
     # The worker decides what a Ctrl-C on its terminal means; SIGTERM kills the SITL first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     install_worker_handlers()
-    _die_with_parent()
+    die_with_parent()
     d = Path(work_dir)
     fn, args = pickle.loads((d / "task.pkl").read_bytes())
     res = fn(*args)
@@ -172,7 +172,7 @@ def run_on_cluster(
     """``fn(*task)`` for every task on the cluster, each in a child process on a worker; a
     task's second element is its flight directory here, where the logs are unpacked before
     ``on_result(result)`` (inside ``interrupts.deferred()``, as
-    :func:`~plume_pilot.experiment.workers.run_in_workers`). An interruption cancels the
+    :func:`~plume_pilot.running.workers.run_in_workers`). An interruption cancels the
     futures and stops the flights still running on the workers."""
     stop_name = f"plume-pilot-stop-{uuid.uuid4().hex[:12]}"
     dirs = [Path(t[1]) for t in tasks]

@@ -7,7 +7,7 @@ straight-upwind baseline in the same world. An interruption (SIGINT or SIGTERM) 
 flights not finished, stops the workers (each kills its SITL subprocess first, and a SITL
 whose worker died anyway is killed by the kernel, or stops at its ``--duration``
 backstop), keeps every finished flight and raises
-:class:`~plume_pilot.experiment.workers.ExperimentInterrupted`; ``resume`` flies the rest.
+:class:`~plume_pilot.running.workers.RunInterrupted`; ``resume`` flies the rest.
 
 With a ``backend`` (a Dask cluster, ``plume_pilot.campaign.dask``) the same tasks run on
 the cluster's workers instead, with the same records, progress and interruption.
@@ -32,7 +32,8 @@ from plume_pilot.campaign.flights import (
 )
 from plume_pilot.campaign.spec import Campaign, Flight
 from plume_pilot.campaign.store import CampaignStore
-from plume_pilot.experiment.workers import ExperimentInterrupted, Interrupts, run_in_workers
+from plume_pilot.running.workers import Interrupts, RunInterrupted, run_in_workers
+from sim import kernels
 
 
 def flight_task(
@@ -125,11 +126,11 @@ def run_campaign(
 
     ``sitl_mode``/``speed`` override the file's ``sitl`` section. ``stop_after_flights``
     ends the run after that many new flights (as an interruption would), leaving a
-    resumable directory. Raises ``ExperimentInterrupted`` on SIGINT/SIGTERM (from the main
+    resumable directory. Raises ``RunInterrupted`` on SIGINT/SIGTERM (from the main
     thread), ``ConfigError`` for a ``resume`` of a different campaign, ``ValueError`` for a
     SITL mode this harness cannot run, ``OSError`` for a file that could not be written (a
     full disk: the flights finished before it are kept, ``resume`` flies the rest).
-    ``backend``: a :class:`~plume_pilot.experiment.dask_backend.DaskBackend` to fly on instead
+    ``backend``: a :class:`~plume_pilot.running.dask_backend.DaskBackend` to fly on instead
     of local worker processes (``workers`` is then unused)."""
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
@@ -185,9 +186,17 @@ def run_campaign(
 
                 run_on_cluster(backend, flight_task, tasks, keep, interrupts)
             elif tasks:
-                run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
-        except ExperimentInterrupted as e:
-            raise ExperimentInterrupted(
+                run_in_workers(
+                    flight_task,
+                    tasks,
+                    min(workers, len(tasks)),
+                    keep,
+                    lambda n: None,
+                    interrupts,
+                    kernels.warm_up,
+                )
+        except RunInterrupted as e:
+            raise RunInterrupted(
                 e.signum,
                 f"{e}: {len(store.finished())} of {campaign.n_flights} flights kept in {store.out}; "
                 "--resume completes the campaign",

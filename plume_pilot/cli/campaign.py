@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
         return error(str(e))
     backend = None
     if args.scheduler is not None:
-        from plume_pilot.experiment.dask_backend import DaskBackend
+        from plume_pilot.running.dask_backend import DaskBackend
 
         try:
             backend = DaskBackend(args.scheduler, connect_timeout_s=_CONNECT_TIMEOUT_S)

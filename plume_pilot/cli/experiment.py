@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     from plume_common.dataconf import ConfigError
     from plume_pilot import report
     from plume_pilot.experiment import load_spec, run_experiment, run_experiments
-    from plume_pilot.experiment.dask_backend import DaskBackend
     from plume_pilot.experiment.store import claim_out
+    from plume_pilot.running.dask_backend import DaskBackend
 
     if args.workers is not None and args.workers < 1:
         print(f"plume-pilot experiment: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)

@@ -9,9 +9,9 @@
   bit; its kernels are the ``_*_kernel`` modules and ``_kernel_layout``, its kept flights
   :mod:`~plume_pilot.experiment.trajectories`, its warm-up :mod:`~plume_pilot.experiment.warm`.
 * :mod:`~plume_pilot.experiment.runner`: running an experiment's batches with progress,
-  :func:`run_experiment`; :mod:`~plume_pilot.experiment.workers` (worker processes and
-  interruption, :class:`ExperimentInterrupted`) or
-  :mod:`~plume_pilot.experiment.dask_backend` (a Dask cluster) fly them.
+  :func:`run_experiment`; :mod:`~plume_pilot.running.workers` (worker processes and
+  interruption, :class:`RunInterrupted`) or
+  :mod:`~plume_pilot.running.dask_backend` (a Dask cluster) fly them.
 * :mod:`~plume_pilot.experiment.store`: the results directory (parts, resume, flights.csv).
 * :mod:`~plume_pilot.experiment.start`: the start region's width from each group's world;
   :mod:`~plume_pilot.experiment.plume_stats`: the plume statistics beside the results.
@@ -46,11 +46,9 @@ from plume_pilot.experiment.spec import (
     success_column,
 )
 from plume_pilot.experiment.store import Store, flight_columns
-from plume_pilot.experiment.workers import ExperimentInterrupted
 
 __all__ = [
     "Batch",
-    "ExperimentInterrupted",
     "ExperimentSpec",
     "FieldWorld",
     "FlierEnv",

@@ -46,14 +46,15 @@ from plume_pilot.experiment.spec import (
 )
 from plume_pilot.experiment.start import measure_start_plume, start_plumes
 from plume_pilot.experiment.store import Store, batch_csv
-from plume_pilot.experiment.workers import (
+from plume_pilot.running.workers import (
     Dep,
-    ExperimentInterrupted,
     Interrupts,
     Job,
+    RunInterrupted,
     run_jobs_in_workers,
 )
 from plume_pilot.threshold import world_threshold
+from sim import kernels
 from sim.config import WorldConfig
 
 __all__ = [
@@ -211,14 +212,14 @@ def run_experiment(
 
     SIGINT or SIGTERM while it runs (when called from the main thread) stops it promptly:
     pending batches are dropped, the workers stopped, every finished batch kept, and
-    :class:`~plume_pilot.experiment.workers.ExperimentInterrupted` (a ``KeyboardInterrupt``)
+    :class:`~plume_pilot.running.workers.RunInterrupted` (a ``KeyboardInterrupt``)
     is raised; ``resume`` then completes the run to the same bytes.
 
     ``stop_after_batches`` ends the run after that many new batches (as an interruption
     would), leaving a resumable directory; used by the tests.
 
     ``backend``: where batches run instead of the local process pool, such as
-    :class:`~plume_pilot.experiment.dask_backend.DaskBackend` (an object with
+    :class:`~plume_pilot.running.dask_backend.DaskBackend` (an object with
     ``run_jobs(jobs, on_result, on_progress, interrupts)``, or only
     ``run(fn, tasks, on_result, on_progress, interrupts)``); ``workers`` is then unused.
     """
@@ -315,12 +316,12 @@ def run_experiments(
             elif jobs:
                 # Forked workers inherit the compiled batch loop instead of each loading it.
                 warm.warm_up()
-                run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts)
-        except ExperimentInterrupted as e:
+                run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts, kernels.warm_up)
+        except RunInterrupted as e:
             kept = ", ".join(
                 f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps
             )
-            raise ExperimentInterrupted(e.signum, f"{e}: {kept}; resume to complete the run") from None
+            raise RunInterrupted(e.signum, f"{e}: {kept}; resume to complete the run") from None
         finally:
             with interrupts.held():
                 for e in exps:

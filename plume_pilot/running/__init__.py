@@ -5,7 +5,10 @@ is written, resumed and interrupted, whatever the run computes.
   naming its kind; refused unless resumed or replaced).
 * :mod:`~plume_pilot.running.files`: atomic writes, the configuration hash a resume checks, the
   JSON of configurations and records.
+* :mod:`~plume_pilot.running.workers`: the tasks in worker processes, and interruption
+  (SIGINT, SIGTERM: :class:`~plume_pilot.running.workers.RunInterrupted`, finished results
+  kept); :mod:`~plume_pilot.running.dask_backend`: the same tasks on a Dask cluster.
 
-Nothing here imports ``sim`` (the fly command records its summary with these helpers) nor
-the experiment or the campaign: they import it.
+Nothing here imports ``sim`` (what the workers should compile before forking is the
+caller's ``warm_up``), nor the experiment or the campaign: they import it.
 """

@@ -1,11 +1,11 @@
-"""Worker processes for batches, and interruption.
+"""Worker processes for a run's tasks (an experiment's batches, a campaign's flights), and
+interruption.
 
-An interruption (SIGINT, e.g. Ctrl-C, or SIGTERM) while an experiment runs must keep what
-is finished and stop at once: pending batches are dropped, running ones are abandoned (a
-batch is kept only whole), the worker processes are stopped and reaped (none is left
-orphaned, computing), and :class:`ExperimentInterrupted` is raised. A finished batch is
-never cut in half: an interruption arriving while one is being stored takes effect once it
-is stored.
+An interruption (SIGINT, e.g. Ctrl-C, or SIGTERM) while a run runs must keep what is
+finished and stop at once: pending tasks are dropped, running ones are abandoned (a task's
+result is kept only whole), the worker processes are stopped and reaped (none is left
+orphaned, computing), and :class:`RunInterrupted` is raised. A finished result is never cut
+in half: an interruption arriving while one is being stored takes effect once it is stored.
 
 Workers ignore SIGINT (a terminal sends it to the whole process group; the parent decides)
 and, on Linux, are killed by the kernel if the parent dies without cleaning up.
@@ -26,16 +26,14 @@ from dataclasses import dataclass
 from queue import Empty
 from typing import Any
 
-from sim import kernels
-
 # How often the parent looks at its workers while waiting for results, s.
 _POLL_S = 0.2
 # How long a stopped worker gets to exit before it is killed, s.
 _STOP_GRACE_S = 2.0
 
 
-class ExperimentInterrupted(KeyboardInterrupt):
-    """The run was interrupted by signal ``signum``; finished batches are kept in the store
+class RunInterrupted(KeyboardInterrupt):
+    """The run was interrupted by signal ``signum``; finished results are kept in the store
     and ``resume`` completes the run. A ``KeyboardInterrupt``, so a command line that maps
     Ctrl-C to exit 130 maps this too."""
 
@@ -49,7 +47,7 @@ class ExperimentInterrupted(KeyboardInterrupt):
 
 
 class Interrupts:
-    """SIGINT and SIGTERM as :class:`ExperimentInterrupted`, raised at once or, inside
+    """SIGINT and SIGTERM as :class:`RunInterrupted`, raised at once or, inside
     :meth:`deferred`, at its end. Installed only from the main thread (elsewhere Python
     cannot install handlers; the defaults stay). Restores the previous handlers on exit."""
 
@@ -74,7 +72,7 @@ class Interrupts:
     def _handle(self, signum: int, frame: Any) -> None:
         self.signum = signum
         if not self._deferring:
-            raise ExperimentInterrupted(signum)
+            raise RunInterrupted(signum)
 
     @contextlib.contextmanager
     def deferred(self) -> Iterator[None]:
@@ -85,7 +83,7 @@ class Interrupts:
         finally:
             self._deferring = False
         if self.signum is not None:
-            raise ExperimentInterrupted(self.signum)
+            raise RunInterrupted(self.signum)
 
     @contextlib.contextmanager
     def held(self) -> Iterator[None]:
@@ -99,7 +97,7 @@ class Interrupts:
             self._deferring = was
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """Linux: the kernel kills this process when its parent dies (PR_SET_PDEATHSIG)."""
     if sys.platform.startswith("linux"):
         try:
@@ -111,7 +109,7 @@ def _die_with_parent() -> None:
 def _worker_main(tasks: Any, results: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    _die_with_parent()
+    die_with_parent()
     # What the worker inherited (numba, numpy, the parent's state: ~150k objects) lives as
     # long as it does; left to the collector, every full collection walks it again while
     # the batches' rows are made (~4 % of a batch's time).
@@ -160,16 +158,18 @@ def run_in_workers(
     on_result: Callable[[Any], None],
     on_progress: Callable[[int], None],
     interrupts: Interrupts,
+    warm_up: Callable[[], None] | None = None,
 ) -> None:
     """``fn(*task, on_progress=...)`` for every task in ``workers`` processes.
 
     ``on_result`` gets each result as it arrives (inside ``interrupts.deferred()``, so it is
     never cut short); ``on_progress`` the counts ``fn`` reports. A failing task raises
     ``RuntimeError`` with the worker's traceback. However this returns or raises, every
-    worker process has been stopped and reaped.
+    worker process has been stopped and reaped. ``warm_up``: loads what each worker would
+    otherwise compile anew, called before forking them (they inherit it).
     """
     jobs = [Job(i, fn, tuple(t)) for i, t in enumerate(tasks)]
-    run_jobs_in_workers(jobs, workers, lambda job, res: on_result(res), on_progress, interrupts)
+    run_jobs_in_workers(jobs, workers, lambda job, res: on_result(res), on_progress, interrupts, warm_up)
 
 
 def run_jobs_in_workers(
@@ -178,6 +178,7 @@ def run_jobs_in_workers(
     on_result: Callable[[Job, Any], None],
     on_progress: Callable[[int], None],
     interrupts: Interrupts,
+    warm_up: Callable[[], None] | None = None,
 ) -> None:
     """Every job in ``workers`` processes, started in list order as their dependencies are
     met (a job's :class:`Dep` must be an earlier job). The jobs up to the first one still
@@ -187,9 +188,8 @@ def run_jobs_in_workers(
     without losing the list's order. ``on_result(job, result)`` and the rest as
     :func:`run_in_workers`."""
     ctx = multiprocessing.get_context()
-    if ctx.get_start_method() == "fork":
-        # Forked workers inherit the compiled kernels instead of each loading them.
-        kernels.warm_up()
+    if warm_up is not None and ctx.get_start_method() == "fork":
+        warm_up()
     task_q, result_q = ctx.Queue(), ctx.Queue()
     procs = [ctx.Process(target=_worker_main, args=(task_q, result_q), daemon=True) for _ in range(workers)]
     by_key = {j.key: j for j in jobs}

@@ -1,4 +1,5 @@
-"""Batches on a Dask distributed cluster, for sweeps that outgrow one machine.
+"""A run's tasks on a Dask distributed cluster, for sweeps that outgrow one machine: an
+experiment's batches here, a campaign's flights through ``plume_pilot.campaign.dask``.
 
 ``plume-pilot experiment FILE --scheduler tcp://HOST:8786`` submits every batch of the run
 to the cluster's scheduler as one task; the results come back to this process, which stores
@@ -25,7 +26,7 @@ import uuid
 from collections.abc import Callable
 from typing import Any
 
-from plume_pilot.experiment.workers import Interrupts, Job
+from plume_pilot.running.workers import Interrupts, Job
 
 # How often this process looks for finished batches (and so for an interruption), s.
 _POLL_S = 0.2
@@ -113,7 +114,7 @@ class DaskBackend:
         what: str = "batch",
     ) -> None:
         """``fn(*task, on_progress=...)`` for every task on the cluster; the same contract as
-        :func:`plume_pilot.experiment.workers.run_in_workers` (``on_result`` inside
+        :func:`plume_pilot.running.workers.run_in_workers` (``on_result`` inside
         ``interrupts.deferred()``; a failing task raises ``RuntimeError`` naming the ``what``
         and its index)."""
         jobs = [Job(i, fn, tuple(t)) for i, t in enumerate(tasks)]
@@ -127,8 +128,8 @@ class DaskBackend:
         interrupts: Interrupts,
         what: str = "batch",
     ) -> None:
-        """Every job on the cluster, as :func:`~plume_pilot.experiment.workers.run_jobs_in_workers`:
-        a job is submitted once the jobs its :class:`~plume_pilot.experiment.workers.Dep`
+        """Every job on the cluster, as :func:`~plume_pilot.running.workers.run_jobs_in_workers`:
+        a job is submitted once the jobs its :class:`~plume_pilot.running.workers.Dep`
         arguments name are stored here, with their results as values; earlier jobs first
         (priority).
 
