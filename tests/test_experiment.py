@@ -351,7 +351,7 @@ class _Stream:
 
 
 def test_progress_plain_lines_off_terminal_and_bar_on_terminal() -> None:
-    from plume_pilot.experiment import Progress
+    from plume_pilot.running.progress import Progress
 
     plain = _Stream(tty=False)
     now = [0.0]

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from plume_pilot.experiment import Progress, load_spec, run_experiment
+from plume_pilot.experiment import load_spec, run_experiment
+from plume_pilot.running.progress import Progress
 from plume_pilot.running.workers import RunInterrupted
 
 SPEC = """\
@@ -39,7 +40,8 @@ seed: 11
 
 DRIVER = """
 import sys
-from plume_pilot.experiment import Progress, load_spec, run_experiment
+from plume_pilot.experiment import load_spec, run_experiment
+from plume_pilot.running.progress import Progress
 from plume_pilot.running.workers import RunInterrupted
 spec, groups = load_spec(sys.argv[1])
 try:

@@ -23,9 +23,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from plume_pilot.experiment import ExperimentSpec, Progress, resolve_groups, run_experiment
+from plume_pilot.experiment import ExperimentSpec, resolve_groups, run_experiment
 from plume_pilot.experiment.spec import make_batches
 from plume_pilot.running.dask_backend import DaskBackend
+from plume_pilot.running.progress import Progress
 
 # Dask's own monitors, slowed or off for a compute-bound sweep: the statistical profiler
 # (a stack sample every 10 ms), the event-loop tick (20 ms), the memory and system monitors,

@@ -30,7 +30,6 @@ from plume_pilot import report
 from plume_pilot.experiment import (
     ExperimentSpec,
     FieldWorld,
-    Progress,
     StartRegion,
     advance,
     build_fields,
@@ -39,6 +38,7 @@ from plume_pilot.experiment import (
     run_experiments,
 )
 from plume_pilot.navigation import Navigator
+from plume_pilot.running.progress import Progress
 from sim import kernels
 from sim.plume import reference_concentration
 

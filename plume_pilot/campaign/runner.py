@@ -32,6 +32,7 @@ from plume_pilot.campaign.flights import (
 )
 from plume_pilot.campaign.spec import Campaign, Flight
 from plume_pilot.campaign.store import CampaignStore
+from plume_pilot.running.progress import Progress
 from plume_pilot.running.workers import Interrupts, RunInterrupted, run_in_workers
 from sim import kernels
 
@@ -76,20 +77,19 @@ def flight_task(
     return rec
 
 
-class FlightProgress:
-    """A line per finished flight: what it did, the truth's verdict, wall time, ETA."""
+class FlightProgress(Progress):
+    """A line per finished flight: what it did, the truth's verdict, wall time, ETA (a flight
+    takes minutes, so the rate counts from the start)."""
 
     def __init__(self, total: int, already: int, stream: TextIO | None = None) -> None:
-        self.total, self.done, self.base = total, already, already
-        self.stream = stream if stream is not None else sys.stderr
-        self.t0 = time.monotonic()
+        super().__init__(total, stream)
+        self.done = already
+        self._first = (self.clock(), already)
 
     def flight(self, rec: dict) -> None:
         self.done += 1
         f = rec["full"]
-        el = time.monotonic() - self.t0
-        new = self.done - self.base
-        eta = (self.total - self.done) * el / new if new else math.nan
+        eta = self.eta_s(self.clock())
         cell = " ".join(f"{k}={v}" for k, v in rec["cell"].items())
         line = (
             f"[{self.done}/{self.total}] flight {rec['flight']} seed {rec['seed']} ({cell}): "
@@ -105,8 +105,7 @@ class FlightProgress:
         line += f"; {f['wall_s']:.0f} s wall"
         if self.done < self.total and math.isfinite(eta):
             line += f", ETA {eta / 60:.1f} min"
-        self.stream.write(line + "\n")
-        self.stream.flush()
+        self.write(line)
 
 
 def run_campaign(

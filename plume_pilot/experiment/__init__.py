@@ -23,7 +23,6 @@ The command line (``plume-pilot experiment``) lives in ``plume_pilot.cli``; it c
 from plume_pilot.experiment.env import FlierEnv, Observation, make_plume, sense
 from plume_pilot.experiment.runner import (
     FieldWorld,
-    Progress,
     advance,
     build_fields,
     run_batch,
@@ -54,7 +53,6 @@ __all__ = [
     "FlierEnv",
     "Group",
     "Observation",
-    "Progress",
     "StartRegion",
     "Store",
     "advance",

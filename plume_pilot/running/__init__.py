@@ -8,6 +8,8 @@ is written, resumed and interrupted, whatever the run computes.
 * :mod:`~plume_pilot.running.workers`: the tasks in worker processes, and interruption
   (SIGINT, SIGTERM: :class:`~plume_pilot.running.workers.RunInterrupted`, finished results
   kept); :mod:`~plume_pilot.running.dask_backend`: the same tasks on a Dask cluster.
+* :mod:`~plume_pilot.running.progress`: done of total, the rate and the time left on the
+  console (the campaign's line per flight is one).
 
 Nothing here imports ``sim`` (what the workers should compile before forking is the
 caller's ``warm_up``), nor the experiment or the campaign: they import it.
