@@ -19,7 +19,7 @@ from plume_common.sensor_presets import odour_preset
 # Longest sensor time constant accepted, s (as the SITL's).
 _MAX_TAU_S = 60.0
 # A field an experiment's recorded configuration omits while at its default
-# (plume_pilot.experiment.spec._jsonable).
+# (plume_pilot.running.files.jsonable).
 _OMIT = {"omit_at_default": True}
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from plume_pilot.metrics import flight_metrics
 from plume_pilot.mission import SAMPLE_FIELDS, Mission, MissionResult, MissionRunner, Outcome, Sample
 from plume_pilot.navigation import Strategy
+from plume_pilot.running.files import json_default
 from plume_pilot.vehicle import Vehicle, VehicleError
 
 # The vehicle backend's log in a flight's log directory (MavlinkVehicle(tlog=...)).
@@ -321,7 +322,7 @@ def write_summary(log_dir: Path, summary: dict) -> str | None:
     tmp = path.with_name(path.name + ".tmp")
     try:
         with open(tmp, "w") as fh:
-            fh.write(json.dumps(summary, indent=2, default=_json_default))
+            fh.write(json.dumps(summary, indent=2, default=json_default))
         os.replace(tmp, path)
     except OSError as e:
         try:
@@ -393,12 +394,6 @@ def _estimate_how(mission: Mission) -> str:
         "upwind edge of the detections (wind frame) over the plume re-entries, "
         f"moved {mission.arrival.edge_offset_m:g} m upwind"
     )
-
-
-def _json_default(o: object) -> object:
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 def default_log_dir(base: str = "flight-logs") -> Path:

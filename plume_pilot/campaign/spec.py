@@ -21,7 +21,7 @@ from plume_common.sensor_presets import ODOUR_PRESETS
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, load_mission
 from plume_pilot.navigation import CastVariant, Strategy
-from plume_pilot.running.files import config_hash
+from plume_pilot.running.files import config_hash, jsonable
 from plume_pilot.sitl import belief_reach_error, load_scenario
 from plume_pilot.threshold import mission_in_world
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
@@ -255,8 +255,8 @@ class Campaign:
         """Everything the results depend on, JSON-ready (resume refuses a different one)."""
         return {
             "campaign": dataclasses.asdict(self.spec),
-            "mission": _jsonable(dataclasses.asdict(self.mission)),
-            "scenario": _jsonable(dataclasses.asdict(self.scenario)),
+            "mission": jsonable(dataclasses.asdict(self.mission)),
+            "scenario": jsonable(dataclasses.asdict(self.scenario)),
             "cells": self.cells,
             "flights": self.n_flights,
             "seed": self.seed,
@@ -283,16 +283,6 @@ def told_sensor(sensor: DetectorParams, sc: Scenario) -> DetectorParams:
         return dataclasses.replace(bare, lag_s=lag)
     rise_s, decay_s = sens.odour_time_constants()
     return dataclasses.replace(bare, rise_s=rise_s, decay_s=decay_s)
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if hasattr(o, "value"):  # enums
-        return o.value
-    return o
 
 
 def _find(name: str, base: Path, key: str, source: str) -> Path:
@@ -399,7 +389,7 @@ def scenario_yaml(sc: Scenario) -> str:
     """A scenario as YAML the SITL's strict loader reads back to the same scenario."""
     import yaml
 
-    return yaml.safe_dump(_jsonable(dataclasses.asdict(sc)), sort_keys=False)
+    return yaml.safe_dump(jsonable(dataclasses.asdict(sc)), sort_keys=False)
 
 
 __all__ = [

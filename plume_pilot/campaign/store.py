@@ -24,7 +24,7 @@ from typing import Any, TextIO
 
 from plume_common.dataconf import ConfigError
 from plume_pilot.campaign.spec import Campaign
-from plume_pilot.running.files import atomic_write
+from plume_pilot.running.files import atomic_write, json_default
 from plume_pilot.running.rundir import RunFiles, claim
 
 # The measures of each of the three flights, as flights.csv columns (prefix per flight kind).
@@ -234,7 +234,7 @@ class CampaignStore:
 
     def add(self, record: dict) -> None:
         """Keep one finished flight (its record), then append its row to flights.csv."""
-        atomic_write(self.part(record["flight"]), json.dumps(record, indent=1, default=_json_default))
+        atomic_write(self.part(record["flight"]), json.dumps(record, indent=1, default=json_default))
         if self._fh is not None:
             self._fh.write(row_csv([flat_row(record, self.campaign)], self.columns, header=False))
             self._fh.flush()
@@ -250,9 +250,3 @@ class CampaignStore:
         """flights.csv = header + the finished flights' rows, in flight order."""
         rows = [flat_row(r, self.campaign) for r in self.records()]
         atomic_write(self.out / "flights.csv", row_csv(rows, self.columns, header=True))
-
-
-def _json_default(o: object) -> object:
-    if hasattr(o, "item"):
-        return o.item()
-    return str(o)

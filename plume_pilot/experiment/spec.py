@@ -25,6 +25,7 @@ from plume_common import dataconf
 from plume_common.dataconf import ConfigError
 from plume_pilot.detector import DetectorParams
 from plume_pilot.navigation import NavigatorParams, Strategy
+from plume_pilot.running.files import jsonable
 from plume_pilot.threshold import sensor_in_world
 from sim.config import WorldConfig
 
@@ -266,45 +267,25 @@ def load_spec(path: str | Path) -> tuple[ExperimentSpec, list[Group]]:
     return spec, resolve_groups(spec, str(path))
 
 
-def _jsonable(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj):
-        # Fields added after the paper's runs (metadata omit_at_default) are recorded only
-        # when set, so those runs' configuration, and its hash, stay what they were.
-        return {
-            f.name: _jsonable(getattr(obj, f.name))
-            for f in dataclasses.fields(obj)
-            if not (f.metadata.get("omit_at_default") and getattr(obj, f.name) == f.default)
-        }
-    if hasattr(obj, "value") and not isinstance(obj, (int, float, str)):
-        return obj.value
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
 def resolved_config(spec: ExperimentSpec, groups: list[Group], seed: int) -> dict:
     """The full configuration of a run: the spec, the seed, and every group's parameters."""
     world = WorldConfig()
     return {
-        "experiment": _jsonable(spec),
+        "experiment": jsonable(spec),
         "seed": seed,
         "shared_defaults": {
-            "world": _jsonable(world),
-            "navigator": _jsonable(NavigatorParams()),
-            "sensor": _jsonable(sensor_in_world(None, world)),
+            "world": jsonable(world),
+            "navigator": jsonable(NavigatorParams()),
+            "sensor": jsonable(sensor_in_world(None, world)),
         },
         "groups": [
             {
                 "group": g.index,
-                "params": _jsonable(g.params),
+                "params": jsonable(g.params),
                 "reference": g.reference,
-                "world": _jsonable(g.world),
-                "navigator": _jsonable(g.navigator),
-                "sensor": _jsonable(g.detector),
+                "world": jsonable(g.world),
+                "navigator": jsonable(g.navigator),
+                "sensor": jsonable(g.detector),
             }
             for g in groups
         ],

@@ -12,5 +12,6 @@ is written, resumed and interrupted, whatever the run computes.
   console (the campaign's line per flight is one).
 
 Nothing here imports ``sim`` (what the workers should compile before forking is the
-caller's ``warm_up``), nor the experiment or the campaign: they import it.
+caller's ``warm_up``; a flight's summary is written with :mod:`~plume_pilot.running.files`,
+and the fly command loads no simulator), nor the experiment or the campaign: they import it.
 """
