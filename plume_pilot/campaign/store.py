@@ -8,8 +8,9 @@ finishes; opening the store and finishing the campaign rebuild it from the parts
 order. A flight that was cut short has its log directory cleared when it is flown again.
 
 A fresh run first removes the previous run's files (:data:`RUN_FILES`; nothing else in the
-directory), so a directory never mixes two campaigns; :func:`claim_out` is the command
-line's check that an ``--out`` holding one is only resumed or replaced when asked.
+directory), so a directory never mixes two campaigns (the manifest, resume and the appended
+``flights.csv``: :class:`~plume_pilot.running.store.RunStore`); :func:`claim_out` is the
+command line's check that an ``--out`` holding one is only resumed or replaced when asked.
 """
 
 from __future__ import annotations
@@ -20,12 +21,12 @@ import json
 import math
 import shutil
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
-from plume_common.dataconf import ConfigError
 from plume_pilot.campaign.spec import Campaign
 from plume_pilot.running.files import atomic_write, json_default
 from plume_pilot.running.rundir import RunFiles, claim
+from plume_pilot.running.store import RunStore
 
 # The measures of each of the three flights, as flights.csv columns (prefix per flight kind).
 _MEASURES = (
@@ -156,17 +157,15 @@ def row_csv(rows: list[dict], cols: list[str], header: bool) -> str:
     return buf.getvalue()
 
 
-class CampaignStore:
+class CampaignStore(RunStore):
     """One campaign's results directory."""
 
     def __init__(self, out_dir: str | Path, campaign: Campaign, sitl_mode: str) -> None:
-        self.out = Path(out_dir)
-        self.parts = self.out / "parts"
+        super().__init__(out_dir, RUN_FILES)
         self.logs = self.out / "flights"
         self.campaign = campaign
         self.sitl_mode = sitl_mode
         self.columns = columns(campaign)
-        self._fh: TextIO | None = None
 
     def part(self, i: int) -> Path:
         return self.parts / f"f{i:04d}.json"
@@ -178,45 +177,25 @@ class CampaignStore:
         """A fresh run removes the previous run's files (:data:`RUN_FILES`); ``resume`` keeps
         them, but only for the same campaign (file contents, flights, seed, SITL mode).
         Rebuilds flights.csv."""
-        chash = self.campaign.config_hash(self.sitl_mode)
-        manifest = self.out / "manifest.json"
-        if resume:
-            if not manifest.exists():
-                raise ConfigError(
-                    "--resume: no campaign to resume here (no manifest.json)", source=str(self.out)
-                )
-            old = json.loads(manifest.read_text())
-            if old.get("config_hash") != chash:
-                raise ConfigError(
-                    "--resume: DIR holds a campaign of a different file, --flights, --seed or SITL "
-                    "mode; use a new --out, or --force to replace it",
-                    source=str(self.out),
-                )
-        else:
-            RUN_FILES.clear(self.out)
-        self.parts.mkdir(parents=True, exist_ok=True)
-        self.logs.mkdir(parents=True, exist_ok=True)
         meta = {
-            "config_hash": chash,
+            "config_hash": self.campaign.config_hash(self.sitl_mode),
             "campaign": self.campaign.spec.name,
             "flights": self.campaign.n_flights,
             "seed": self.campaign.seed,
             "sitl_mode": self.sitl_mode,
         }
-        atomic_write(manifest, json.dumps(meta, indent=1))
         cfg = {**self.campaign.config(), "sitl_mode": self.sitl_mode}
-        atomic_write(self.out / "config.json", json.dumps(cfg, indent=1, default=str))
+        self.begin(
+            meta,
+            json.dumps(cfg, indent=1, default=str),
+            resume,
+            mismatch="--resume: DIR holds a campaign of a different file, --flights, --seed or SITL "
+            "mode; use a new --out, or --force to replace it",
+            absent="--resume: no campaign to resume here (no manifest.json)",
+        )
+        self.logs.mkdir(parents=True, exist_ok=True)
         self.assemble()
-        self._fh = (self.out / "flights.csv").open("a")
-
-    def close(self) -> None:
-        """Never raises: a row a full disk cut short is dropped when the run is resumed."""
-        fh, self._fh = self._fh, None
-        if fh is not None:
-            try:
-                fh.close()
-            except OSError:
-                pass
+        self.append_rows()
 
     def finished(self) -> set[int]:
         return {i for i in range(self.campaign.n_flights) if self.part(i).exists()}
@@ -235,9 +214,7 @@ class CampaignStore:
     def add(self, record: dict) -> None:
         """Keep one finished flight (its record), then append its row to flights.csv."""
         atomic_write(self.part(record["flight"]), json.dumps(record, indent=1, default=json_default))
-        if self._fh is not None:
-            self._fh.write(row_csv([flat_row(record, self.campaign)], self.columns, header=False))
-            self._fh.flush()
+        self.append(row_csv([flat_row(record, self.campaign)], self.columns, header=False))
 
     def records(self) -> list[dict]:
         """The finished flights' records, in flight order."""

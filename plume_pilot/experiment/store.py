@@ -7,8 +7,9 @@ batch either complete or absent. ``flights.csv`` is rebuilt from complete batche
 batch order, so it is the same bytes however the batches were run and resumed.
 
 A fresh run first removes the previous run's files (:data:`RUN_FILES`; nothing else in the
-directory), so a directory never mixes two runs; :func:`claim_out` is the command line's
-check that an ``--out`` holding a run is only resumed or replaced when asked.
+directory), so a directory never mixes two runs (the manifest, resume and the appended
+``flights.csv``: :class:`~plume_pilot.running.store.RunStore`); :func:`claim_out` is the
+command line's check that an ``--out`` holding a run is only resumed or replaced when asked.
 """
 
 from __future__ import annotations
@@ -18,12 +19,13 @@ import io
 import json
 import operator
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 from plume_common.dataconf import ConfigError
 from plume_pilot.experiment.spec import Batch, ExperimentSpec, Group, fmt_value, success_column
 from plume_pilot.running.files import atomic_write, config_hash
 from plume_pilot.running.rundir import RunFiles, claim
+from plume_pilot.running.store import RunStore
 
 # What an experiment run writes in its directory (the store's files, then the report's).
 RUN_FILES = RunFiles(
@@ -118,19 +120,17 @@ def batch_csv(rows: list[dict], spec: ExperimentSpec, group: Group, columns: lis
     return row_csv(rows, columns, header=False)
 
 
-class Store:
+class Store(RunStore):
     """One experiment's results directory."""
 
     def __init__(
         self, out_dir: str | Path, spec: ExperimentSpec, groups: list[Group], batches: list[Batch]
     ) -> None:
-        self.out = Path(out_dir)
-        self.parts = self.out / "parts"
+        super().__init__(out_dir, RUN_FILES)
         self.spec = spec
         self.groups = groups
         self.batches = batches
         self.columns = flight_columns(spec, groups)
-        self._fh: TextIO | None = None
 
     def _part(self, index: int, suffix: str) -> Path:
         return self.parts / f"b{index:04d}{suffix}"
@@ -141,34 +141,15 @@ class Store:
         Writes the manifest and ``config.json``, and rebuilds ``flights.csv`` from the
         finished batches (a row half-written at an interruption is discarded); new batches
         are appended to it as they finish."""
-        chash = config_hash(cfg)
-        manifest = self.out / "manifest.json"
-        if resume and manifest.exists():
-            old = json.loads(manifest.read_text())
-            if old.get("config_hash") != chash:
-                raise ConfigError(
-                    "--resume: DIR holds a run of a different experiment file or seed; "
-                    "use a new --out, or --force to replace it",
-                    source=str(self.out),
-                )
-        else:
-            RUN_FILES.clear(self.out)
-        self.parts.mkdir(parents=True, exist_ok=True)
-        atomic_write(
-            manifest, json.dumps({"config_hash": chash, "experiment": self.spec.name, "seed": seed}, indent=1)
+        self.begin(
+            {"config_hash": config_hash(cfg), "experiment": self.spec.name, "seed": seed},
+            json.dumps(cfg, indent=1),
+            resume,
+            mismatch="--resume: DIR holds a run of a different experiment file or seed; "
+            "use a new --out, or --force to replace it",
         )
-        (self.out / "config.json").write_text(json.dumps(cfg, indent=1))
         self.assemble(only=self.finished())
-        self._fh = (self.out / "flights.csv").open("a")
-
-    def close(self) -> None:
-        """Never raises: a row a full disk cut short is dropped when the run is resumed."""
-        fh, self._fh = self._fh, None
-        if fh is not None:
-            try:
-                fh.close()
-            except OSError:
-                pass
+        self.append_rows()
 
     def finished(self) -> set[int]:
         return {b.index for b in self.batches if self._part(b.index, ".done").exists()}
@@ -187,9 +168,7 @@ class Store:
         atomic_write(self._part(b.index, ".paths.json"), json.dumps(result["paths"]))
         # The marker, written last: the batch is complete. It records the batch's compute time.
         atomic_write(self._part(b.index, ".done"), json.dumps({"compute_s": result["compute_s"]}))
-        if self._fh is not None:
-            self._fh.write(text)
-            self._fh.flush()
+        self.append(text)
 
     def assemble(self, only: set[int] | None = None) -> None:
         """flights.csv = header + the rows of the finished batches, in batch order."""

@@ -3,6 +3,8 @@ is written, resumed and interrupted, whatever the run computes.
 
 * :mod:`~plume_pilot.running.rundir`: one run per ``--out`` (a run's own files, the manifest
   naming its kind; refused unless resumed or replaced).
+* :mod:`~plume_pilot.running.store`: a run's directory as a store (manifest, config hash
+  checked on resume, finished parts, ``flights.csv`` appended and flushed).
 * :mod:`~plume_pilot.running.files`: atomic writes, the configuration hash a resume checks, the
   JSON of configurations and records.
 * :mod:`~plume_pilot.running.workers`: the tasks in worker processes, and interruption
