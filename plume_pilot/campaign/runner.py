@@ -33,7 +33,7 @@ from plume_pilot.campaign.flights import (
 from plume_pilot.campaign.spec import Campaign, Flight
 from plume_pilot.campaign.store import CampaignStore
 from plume_pilot.running.progress import Progress
-from plume_pilot.running.workers import Interrupts, RunInterrupted, run_in_workers
+from plume_pilot.running.workers import Interrupts, RunInterrupted, run_in_workers, warm_before_fork
 from sim import kernels
 
 
@@ -185,15 +185,8 @@ def run_campaign(
 
                 run_on_cluster(backend, flight_task, tasks, keep, interrupts)
             elif tasks:
-                run_in_workers(
-                    flight_task,
-                    tasks,
-                    min(workers, len(tasks)),
-                    keep,
-                    lambda n: None,
-                    interrupts,
-                    kernels.warm_up,
-                )
+                warm_before_fork(kernels.warm_up)
+                run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
         except RunInterrupted as e:
             raise RunInterrupted(
                 e.signum,

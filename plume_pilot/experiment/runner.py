@@ -51,6 +51,7 @@ from plume_pilot.running.workers import (
     Job,
     RunInterrupted,
     run_jobs_in_workers,
+    warm_before_fork,
 )
 from plume_pilot.threshold import world_threshold
 from sim import kernels
@@ -261,7 +262,8 @@ def run_experiments(
             elif jobs:
                 # Forked workers inherit the compiled batch loop instead of each loading it.
                 warm.warm_up()
-                run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts, kernels.warm_up)
+                warm_before_fork(kernels.warm_up)
+                run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts)
         except RunInterrupted as e:
             kept = ", ".join(
                 f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps

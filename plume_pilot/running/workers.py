@@ -106,6 +106,13 @@ def die_with_parent() -> None:
             pass
 
 
+def warm_before_fork(warm_up: Callable[[], None]) -> None:
+    """``warm_up()`` (loading what each worker would otherwise compile anew) if the workers
+    are forked, so they inherit it; call it before :func:`run_in_workers`."""
+    if multiprocessing.get_context().get_start_method() == "fork":
+        warm_up()
+
+
 def _worker_main(tasks: Any, results: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -158,18 +165,16 @@ def run_in_workers(
     on_result: Callable[[Any], None],
     on_progress: Callable[[int], None],
     interrupts: Interrupts,
-    warm_up: Callable[[], None] | None = None,
 ) -> None:
     """``fn(*task, on_progress=...)`` for every task in ``workers`` processes.
 
     ``on_result`` gets each result as it arrives (inside ``interrupts.deferred()``, so it is
     never cut short); ``on_progress`` the counts ``fn`` reports. A failing task raises
     ``RuntimeError`` with the worker's traceback. However this returns or raises, every
-    worker process has been stopped and reaped. ``warm_up``: loads what each worker would
-    otherwise compile anew, called before forking them (they inherit it).
+    worker process has been stopped and reaped.
     """
     jobs = [Job(i, fn, tuple(t)) for i, t in enumerate(tasks)]
-    run_jobs_in_workers(jobs, workers, lambda job, res: on_result(res), on_progress, interrupts, warm_up)
+    run_jobs_in_workers(jobs, workers, lambda job, res: on_result(res), on_progress, interrupts)
 
 
 def run_jobs_in_workers(
@@ -178,7 +183,6 @@ def run_jobs_in_workers(
     on_result: Callable[[Job, Any], None],
     on_progress: Callable[[int], None],
     interrupts: Interrupts,
-    warm_up: Callable[[], None] | None = None,
 ) -> None:
     """Every job in ``workers`` processes, started in list order as their dependencies are
     met (a job's :class:`Dep` must be an earlier job). The jobs up to the first one still
@@ -188,8 +192,6 @@ def run_jobs_in_workers(
     without losing the list's order. ``on_result(job, result)`` and the rest as
     :func:`run_in_workers`."""
     ctx = multiprocessing.get_context()
-    if warm_up is not None and ctx.get_start_method() == "fork":
-        warm_up()
     task_q, result_q = ctx.Queue(), ctx.Queue()
     procs = [ctx.Process(target=_worker_main, args=(task_q, result_q), daemon=True) for _ in range(workers)]
     by_key = {j.key: j for j in jobs}
