@@ -33,7 +33,7 @@ from plume_pilot.campaign.flights import (
 from plume_pilot.campaign.spec import Campaign, Flight
 from plume_pilot.campaign.store import CampaignStore
 from plume_pilot.running.progress import Progress
-from plume_pilot.running.workers import Interrupts, RunInterrupted, run_in_workers, warm_before_fork
+from plume_pilot.running.workers import Interrupts, run_in_workers, warm_before_fork
 from sim import kernels
 
 
@@ -139,9 +139,14 @@ def run_campaign(
     speed = opts.speed if speed is None else speed
     store = CampaignStore(out_dir, campaign, mode)
     out = stream if stream is not None else sys.stderr
+
+    def kept() -> str:
+        done = len(store.finished())
+        return f"{done} of {campaign.n_flights} flights kept in {store.out}; --resume completes the campaign"
+
     with Interrupts() as interrupts:
         store.open(resume)
-        try:
+        with interrupts.keeping(store.close, kept):
             done = store.finished()
             todo = [i for i in range(campaign.n_flights) if i not in done]
             if stop_after_flights is not None:
@@ -187,15 +192,6 @@ def run_campaign(
             elif tasks:
                 warm_before_fork(kernels.warm_up)
                 run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
-        except RunInterrupted as e:
-            raise RunInterrupted(
-                e.signum,
-                f"{e}: {len(store.finished())} of {campaign.n_flights} flights kept in {store.out}; "
-                "--resume completes the campaign",
-            ) from None
-        finally:
-            with interrupts.held():
-                store.close()
     if store.complete():
         store.assemble()
         if make_report:

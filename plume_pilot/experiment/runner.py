@@ -49,7 +49,6 @@ from plume_pilot.running.workers import (
     Dep,
     Interrupts,
     Job,
-    RunInterrupted,
     run_jobs_in_workers,
     warm_before_fork,
 )
@@ -218,8 +217,17 @@ def run_experiments(
                 Store(out_dir, spec, groups, batches),
             )
         )
+
+    def kept() -> str:
+        held = (f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps)
+        return f"{', '.join(held)}; resume to complete the run"
+
+    def close() -> None:
+        for e in exps:
+            e.store.close()
+
     with Interrupts() as interrupts:
-        try:
+        with interrupts.keeping(close, kept):
             for e in exps:
                 e.store.open(e.cfg, e.seed, resume)
             for e in exps:
@@ -264,15 +272,6 @@ def run_experiments(
                 warm.warm_up()
                 warm_before_fork(kernels.warm_up)
                 run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts)
-        except RunInterrupted as e:
-            kept = ", ".join(
-                f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps
-            )
-            raise RunInterrupted(e.signum, f"{e}: {kept}; resume to complete the run") from None
-        finally:
-            with interrupts.held():
-                for e in exps:
-                    e.store.close()
     for e in exps:
         if not e.reported and e.store.complete():
             if make_report:

@@ -86,6 +86,19 @@ class Interrupts:
             raise RunInterrupted(self.signum)
 
     @contextlib.contextmanager
+    def keeping(self, close: Callable[[], None], kept: Callable[[], str]) -> Iterator[None]:
+        """A run's block: an interruption in it is raised again with ``kept()`` (what the
+        store holds, and how to resume) added to its message; ``close()`` the run's store
+        when the block ends, however it ends, never cut short by a second interruption."""
+        try:
+            yield
+        except RunInterrupted as e:
+            raise RunInterrupted(e.signum, f"{e}: {kept()}") from None
+        finally:
+            with self.held():
+                close()
+
+    @contextlib.contextmanager
     def held(self) -> Iterator[None]:
         """Run the block whole and raise nothing for it: for cleaning up after an
         interruption, which a second Ctrl-C must not cut short."""
