@@ -1,6 +1,8 @@
 """The house rules, checked on the source with ``ast``: ``sim`` never imports ``plume_pilot``,
 nor names it in a string to run; ``plume_common`` (what both share) imports neither; the
 fly command reaches no ``sim`` module; only ``plume_pilot.cli`` imports ``plume_pilot.cli``;
+the run plumbing (``plume_pilot.running``) imports neither ``sim`` nor the experiment or the
+campaign, and the campaign nothing of the experiment (both stand on ``running``);
 ``argparse`` only in the command lines (the pilot's, the SITL's own, their shared help
 layout); no import cycles between modules (imports inside functions count); no module over
 500 lines; nothing outside ``sim`` imports a ``sim._x`` module or reads a private name of
@@ -132,8 +134,18 @@ ENTRY_POINTS = {"plume_pilot.__main__"}
 CLI_HOMES = ("plume_pilot.cli", "sim.sitl.cli", "plume_common.cli")
 
 
+def _in(mod: str, pkg: str) -> bool:
+    return mod == pkg or mod.startswith(pkg + ".")
+
+
+# What the run plumbing stands on neither: the world, and the two runs built on it.
+RUNNING_NEVER = ("sim", "plume_pilot.experiment", "plume_pilot.campaign")
+
+
 def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[str]:
     """``sim`` importing ``plume_pilot``; ``plume_common`` importing either;
+    ``plume_pilot.running`` importing ``RUNNING_NEVER``; ``plume_pilot.campaign`` importing
+    ``plume_pilot.experiment``;
     ``plume_pilot.cli`` imported outside ``plume_pilot.cli``; ``argparse`` outside the
     command lines (``CLI_HOMES``). One line per module and rule."""
     bad = set()
@@ -152,6 +164,10 @@ def layer_violations(root: Path, packages: tuple[str, ...] = PACKAGES) -> list[s
             and any(n == "plume_pilot.cli" or n.startswith("plume_pilot.cli.") for n in names)
         ):
             bad.add(f"{mod}: imports plume_pilot.cli (only plume_pilot.cli may)")
+        if _in(mod, "plume_pilot.running") and any(_in(n, p) for n in names for p in RUNNING_NEVER):
+            bad.add(f"{mod}: the run plumbing imports sim, the experiment or the campaign")
+        if _in(mod, "plume_pilot.campaign") and any(_in(n, "plume_pilot.experiment") for n in names):
+            bad.add(f"{mod}: the campaign imports the experiment (shared plumbing is plume_pilot.running)")
         if not in_a_cli and "argparse" in tops:
             bad.add(f"{mod}: uses argparse (command lines live in {', '.join(CLI_HOMES)})")
     return sorted(bad)
@@ -366,6 +382,15 @@ def mini(tmp_path: Path) -> Path:
             "plume_common/__init__.py": "",
             "plume_common/keys.py": "import hashlib\n",
             "plume_common/leans.py": "def f():\n    from sim import world\n",
+            "plume_pilot/running/__init__.py": "",
+            "plume_pilot/running/pool.py": "from sim import kernels\n",
+            "plume_pilot/running/store.py": "from plume_pilot.experiment.spec import Spec\n",
+            "plume_pilot/running/files.py": "import numpy\nfrom plume_common import keys\n",
+            "plume_pilot/campaign/__init__.py": "",
+            "plume_pilot/campaign/runner.py": "def f():\n    from plume_pilot.experiment import workers\n",
+            "plume_pilot/campaign/store.py": "from plume_pilot.running import files\n",
+            "plume_pilot/experiment/__init__.py": "",
+            "plume_pilot/experiment/spec.py": "from plume_pilot.running import files\n",
         },
     )
     return tmp_path
@@ -388,9 +413,13 @@ def test_checker_finds_layer_violations(mini: Path) -> None:
     HOMES = "plume_pilot.cli, sim.sitl.cli, plume_common.cli"
     assert layer_violations(mini) == [
         "plume_common.leans: plume_common imports plume_pilot or sim",
+        "plume_pilot.campaign.runner: the campaign imports the experiment (shared plumbing is "
+        "plume_pilot.running)",
         "plume_pilot.lib: imports plume_pilot.cli (only plume_pilot.cli may)",
         f"plume_pilot.lib: uses argparse (command lines live in {HOMES})",
         "plume_pilot.other: imports plume_pilot.cli (only plume_pilot.cli may)",
+        "plume_pilot.running.pool: the run plumbing imports sim, the experiment or the campaign",
+        "plume_pilot.running.store: the run plumbing imports sim, the experiment or the campaign",
         f"sim.sitl.other: uses argparse (command lines live in {HOMES})",
         "sim.world: sim imports plume_pilot",
     ]
