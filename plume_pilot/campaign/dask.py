@@ -1,6 +1,6 @@
 """Campaign flights on a Dask cluster: ``plume-pilot campaign FILE --scheduler tcp://HOST:8786``.
 
-Each flight is one task on the cluster, submitted through the experiment's backend
+Each flight is one task on the cluster, submitted through the runs' Dask backend
 (:class:`~plume_pilot.running.dask_backend.DaskBackend`: one connection, tasks handed out
 in flight order, a failing task fails the run naming it, a lost worker's flight flown again
 on another). On the worker the task flies the flight in a child process (a fresh

@@ -12,7 +12,9 @@
   :func:`run_experiment`; :mod:`~plume_pilot.running.workers` (worker processes and
   interruption, :class:`RunInterrupted`) or
   :mod:`~plume_pilot.running.dask_backend` (a Dask cluster) fly them.
-* :mod:`~plume_pilot.experiment.store`: the results directory (parts, resume, flights.csv).
+* :mod:`~plume_pilot.experiment.store`: the results directory (parts, resume, flights.csv),
+  a :class:`~plume_pilot.running.store.RunStore` of the run plumbing the campaign shares
+  (:mod:`plume_pilot.running`).
 * :mod:`~plume_pilot.experiment.start`: the start region's width from each group's world;
   :mod:`~plume_pilot.experiment.plume_stats`: the plume statistics beside the results.
 
