@@ -7,7 +7,7 @@ straight-upwind baseline in the same world. An interruption (SIGINT or SIGTERM) 
 flights not finished, stops the workers (each kills its SITL subprocess first, and a SITL
 whose worker died anyway is killed by the kernel, or stops at its ``--duration``
 backstop), keeps every finished flight and raises
-:class:`~plume_pilot.experiment.workers.ExperimentInterrupted`; ``resume`` flies the rest.
+:class:`~plume_pilot.running.workers.RunInterrupted`; ``resume`` flies the rest.
 
 With a ``backend`` (a Dask cluster, ``plume_pilot.campaign.dask``) the same tasks run on
 the cluster's workers instead, with the same records, progress and interruption.
@@ -32,7 +32,9 @@ from plume_pilot.campaign.flights import (
 )
 from plume_pilot.campaign.spec import Campaign, Flight
 from plume_pilot.campaign.store import CampaignStore
-from plume_pilot.experiment.workers import ExperimentInterrupted, Interrupts, run_in_workers
+from plume_pilot.running.progress import Progress
+from plume_pilot.running.workers import Interrupts, run_in_workers, warm_before_fork
+from sim import kernels
 
 
 def flight_task(
@@ -75,20 +77,19 @@ def flight_task(
     return rec
 
 
-class FlightProgress:
-    """A line per finished flight: what it did, the truth's verdict, wall time, ETA."""
+class FlightProgress(Progress):
+    """A line per finished flight: what it did, the truth's verdict, wall time, ETA (a flight
+    takes minutes, so the rate counts from the start)."""
 
     def __init__(self, total: int, already: int, stream: TextIO | None = None) -> None:
-        self.total, self.done, self.base = total, already, already
-        self.stream = stream if stream is not None else sys.stderr
-        self.t0 = time.monotonic()
+        super().__init__(total, stream)
+        self.done = already
+        self._first = (self.clock(), already)
 
     def flight(self, rec: dict) -> None:
         self.done += 1
         f = rec["full"]
-        el = time.monotonic() - self.t0
-        new = self.done - self.base
-        eta = (self.total - self.done) * el / new if new else math.nan
+        eta = self.eta_s(self.clock())
         cell = " ".join(f"{k}={v}" for k, v in rec["cell"].items())
         line = (
             f"[{self.done}/{self.total}] flight {rec['flight']} seed {rec['seed']} ({cell}): "
@@ -104,8 +105,7 @@ class FlightProgress:
         line += f"; {f['wall_s']:.0f} s wall"
         if self.done < self.total and math.isfinite(eta):
             line += f", ETA {eta / 60:.1f} min"
-        self.stream.write(line + "\n")
-        self.stream.flush()
+        self.write(line)
 
 
 def run_campaign(
@@ -125,11 +125,11 @@ def run_campaign(
 
     ``sitl_mode``/``speed`` override the file's ``sitl`` section. ``stop_after_flights``
     ends the run after that many new flights (as an interruption would), leaving a
-    resumable directory. Raises ``ExperimentInterrupted`` on SIGINT/SIGTERM (from the main
+    resumable directory. Raises ``RunInterrupted`` on SIGINT/SIGTERM (from the main
     thread), ``ConfigError`` for a ``resume`` of a different campaign, ``ValueError`` for a
     SITL mode this harness cannot run, ``OSError`` for a file that could not be written (a
     full disk: the flights finished before it are kept, ``resume`` flies the rest).
-    ``backend``: a :class:`~plume_pilot.experiment.dask_backend.DaskBackend` to fly on instead
+    ``backend``: a :class:`~plume_pilot.running.dask_backend.DaskBackend` to fly on instead
     of local worker processes (``workers`` is then unused)."""
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
@@ -139,9 +139,14 @@ def run_campaign(
     speed = opts.speed if speed is None else speed
     store = CampaignStore(out_dir, campaign, mode)
     out = stream if stream is not None else sys.stderr
+
+    def kept() -> str:
+        done = len(store.finished())
+        return f"{done} of {campaign.n_flights} flights kept in {store.out}; --resume completes the campaign"
+
     with Interrupts() as interrupts:
         store.open(resume)
-        try:
+        with interrupts.keeping(store.close, kept):
             done = store.finished()
             todo = [i for i in range(campaign.n_flights) if i not in done]
             if stop_after_flights is not None:
@@ -185,16 +190,8 @@ def run_campaign(
 
                 run_on_cluster(backend, flight_task, tasks, keep, interrupts)
             elif tasks:
+                warm_before_fork(kernels.warm_up)
                 run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
-        except ExperimentInterrupted as e:
-            raise ExperimentInterrupted(
-                e.signum,
-                f"{e}: {len(store.finished())} of {campaign.n_flights} flights kept in {store.out}; "
-                "--resume completes the campaign",
-            ) from None
-        finally:
-            with interrupts.held():
-                store.close()
     if store.complete():
         store.assemble()
         if make_report:

@@ -14,9 +14,7 @@ stored as they finish; ``resume`` runs only the missing batches and rebuilds the
 
 from __future__ import annotations
 
-import math
 import os
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -46,19 +44,20 @@ from plume_pilot.experiment.spec import (
 )
 from plume_pilot.experiment.start import measure_start_plume, start_plumes
 from plume_pilot.experiment.store import Store, batch_csv
-from plume_pilot.experiment.workers import (
+from plume_pilot.running.progress import Progress
+from plume_pilot.running.workers import (
     Dep,
-    ExperimentInterrupted,
     Interrupts,
     Job,
     run_jobs_in_workers,
+    warm_before_fork,
 )
 from plume_pilot.threshold import world_threshold
+from sim import kernels
 from sim.config import WorldConfig
 
 __all__ = [
     "FieldWorld",
-    "Progress",
     "advance",
     "baseline_navigator",
     "build_fields",
@@ -98,59 +97,6 @@ def velocity_snapshot(
         "puff_y_m": snap["xy"][0, :, 1],
         "puff_sigma_h_m": snap["sigma_h_m"],
     }
-
-
-# -- progress ----------------------------------------------------------------------------------
-class Progress:
-    """flights done / total, rate and ETA: a redrawn bar on a terminal, plain lines otherwise.
-
-    The rate is counted from the first flights reported, not from the start: the start-up
-    (worker processes, the kernel's compilation, tens of seconds on a cold cache) is no part
-    of it, and until a second report there is no rate and no ETA to show."""
-
-    def __init__(
-        self, total: int, stream: Any = None, min_interval_s: float = 2.0, clock: Any = time.monotonic
-    ) -> None:
-        self.total, self.done = total, 0
-        self.clock = clock
-        self.stream = stream if stream is not None else sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.min_interval_s = min_interval_s
-        self._last = -1e9
-        self._first: tuple[float, int] | None = None  # (time, flights done) at the first report
-
-    def start(self, already: int) -> None:
-        self.done = already
-        self._first = None
-        self.update(0, force=True)
-
-    def update(self, n: int, force: bool = False) -> None:
-        self.done += n
-        now = self.clock()
-        if n > 0 and self._first is None:
-            self._first = (now, self.done)
-        if not (force or self.tty or now - self._last >= self.min_interval_s or self.done >= self.total):
-            return
-        self._last = now
-        rate = math.nan
-        if self._first is not None and now > self._first[0] and self.done > self._first[1]:
-            rate = (self.done - self._first[1]) / (now - self._first[0])
-        frac = self.done / self.total if self.total else 1.0
-        msg = f"{self.done}/{self.total} flights"
-        if math.isfinite(rate):
-            msg += f"  {rate:7.1f} flights/s"
-            if self.done < self.total:
-                msg += f"  ETA {(self.total - self.done) / rate:5.0f}s"
-        if self.done >= self.total:
-            msg += "  done"
-        if self.tty:
-            bar = "#" * int(30 * frac)
-            self.stream.write(f"\r\x1b[K[{bar:<30}] {msg}")
-            if self.done >= self.total:
-                self.stream.write("\n")
-        else:
-            self.stream.write(msg + "\n")
-        self.stream.flush()
 
 
 # -- experiments -------------------------------------------------------------------------------
@@ -211,14 +157,14 @@ def run_experiment(
 
     SIGINT or SIGTERM while it runs (when called from the main thread) stops it promptly:
     pending batches are dropped, the workers stopped, every finished batch kept, and
-    :class:`~plume_pilot.experiment.workers.ExperimentInterrupted` (a ``KeyboardInterrupt``)
+    :class:`~plume_pilot.running.workers.RunInterrupted` (a ``KeyboardInterrupt``)
     is raised; ``resume`` then completes the run to the same bytes.
 
     ``stop_after_batches`` ends the run after that many new batches (as an interruption
     would), leaving a resumable directory; used by the tests.
 
     ``backend``: where batches run instead of the local process pool, such as
-    :class:`~plume_pilot.experiment.dask_backend.DaskBackend` (an object with
+    :class:`~plume_pilot.running.dask_backend.DaskBackend` (an object with
     ``run_jobs(jobs, on_result, on_progress, interrupts)``, or only
     ``run(fn, tasks, on_result, on_progress, interrupts)``); ``workers`` is then unused.
     """
@@ -271,8 +217,17 @@ def run_experiments(
                 Store(out_dir, spec, groups, batches),
             )
         )
+
+    def kept() -> str:
+        held = (f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps)
+        return f"{', '.join(held)}; resume to complete the run"
+
+    def close() -> None:
+        for e in exps:
+            e.store.close()
+
     with Interrupts() as interrupts:
-        try:
+        with interrupts.keeping(close, kept):
             for e in exps:
                 e.store.open(e.cfg, e.seed, resume)
             for e in exps:
@@ -315,16 +270,8 @@ def run_experiments(
             elif jobs:
                 # Forked workers inherit the compiled batch loop instead of each loading it.
                 warm.warm_up()
+                warm_before_fork(kernels.warm_up)
                 run_jobs_in_workers(jobs, workers, keep, prog.update, interrupts)
-        except ExperimentInterrupted as e:
-            kept = ", ".join(
-                f"{len(x.store.finished())} of {len(x.batches)} batches kept in {x.store.out}" for x in exps
-            )
-            raise ExperimentInterrupted(e.signum, f"{e}: {kept}; resume to complete the run") from None
-        finally:
-            with interrupts.held():
-                for e in exps:
-                    e.store.close()
     for e in exps:
         if not e.reported and e.store.complete():
             if make_report:
