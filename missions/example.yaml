@@ -91,6 +91,7 @@ geofence:                        # cylinder around center_ned_m (null: the take-
 battery: {low_pct: 25.0, action: rtl}
 failsafes:
   wind_stale_s: 2.0              # older / implausible wind -> hover in place
+  wind_settle_s: 0.0             # hover until the wind estimate has been valid this long in the air (0: off)
   position_stale_s: 1.0          # older position (estimator lost it) -> hold, exit 3
   max_wind_m_s: 20.0
   link_timeout_s: 3.0            # no heartbeat this long -> stop commanding

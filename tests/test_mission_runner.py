@@ -131,6 +131,52 @@ def test_wind_missing_holds_position():
     assert out.outcome == "max_time"
 
 
+def test_wind_settle_holds_until_the_estimate_was_valid_that_long():
+    # The wind is there from the start; the search waits wind_settle_s of valid wind in it.
+    out, v, r, events, samples = fly(mission(failsafes={"wind_settle_s": 6.0}))
+    search = [s for s in samples if s.phase in ("WIND_HOLD", "SEARCH", "SWEEP")]
+    t0 = search[0].t_s
+    hold = [s for s in search if s.phase == "WIND_HOLD"]
+    assert hold and all(s.cmd_n_m_s == 0 and s.cmd_e_m_s == 0 for s in hold)
+    # Held for 6 s of search (to within one 0.1 s step), then never again.
+    assert hold[0].t_s == pytest.approx(t0) and t0 + 5.85 <= hold[-1].t_s <= t0 + 6.05
+    assert all(s.phase != "WIND_HOLD" for s in search if s.t_s >= t0 + 6.1)
+    assert sum("wind estimate to settle" in e[1] for e in events) == 1
+    assert sum("wind estimate settled" in e[1] for e in events) == 1
+    assert out.outcome == "arrived"
+
+
+def test_wind_settle_restarts_after_a_break_and_only_before_settling():
+    # Wind missing 2-6 s into the search (stale, so invalid, from 4 s: wind_stale_s 2)
+    # restarts the settle clock; once settled it is not waited for again.
+    box: dict = {}
+
+    def wind(t, p):
+        t0 = box.get("t0")
+        if t0 is not None and 2.0 <= t - t0 < 6.0:
+            return None
+        return WIND
+
+    m = mission(max_mission_time_s=40, failsafes={"wind_settle_s": 5.0})
+    events, samples = [], []
+
+    def on_sample(s):
+        if s.phase in ("WIND_HOLD", "SEARCH") and "t0" not in box:
+            box["t0"] = s.t_s
+        samples.append(s)
+
+    v = FakeVehicle(ConePlume(), wind, start_ned_m=(0.0, 0.5, 0.0))
+    MissionRunner(m, v, on_sample=on_sample, on_event=lambda t, s: events.append((t, s))).run()
+    t0 = box["t0"]
+    settled = [t for t, e in events if "wind estimate settled" in e]
+    assert len(settled) == 1
+    # Valid again from t0 + 6: settled 5 s later, not 5 s after the search began.
+    assert t0 + 11.0 - 0.15 <= settled[0] <= t0 + 11.0 + 0.15
+    assert any(s.phase == "WIND_HOLD" and t0 + 7.0 < s.t_s < t0 + 10.5 for s in samples)
+    flying = [s for s in samples if settled[0] + 0.05 < s.t_s < t0 + 20.0]
+    assert flying and all(s.phase != "WIND_HOLD" for s in flying)
+
+
 def test_arming_denied_exits_3_without_flying():
     out, v, *_ = fly(mission(), faults=FakeFaults(deny_arming=True))
     assert out.outcome == "arming_denied" and out.exit_code == 3

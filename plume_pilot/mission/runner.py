@@ -70,6 +70,10 @@ class MissionRunner(VehicleControl):
         self.t_search_s: float | None = None
         self._last_status: tuple | None = None
         self._log_ok = True  # on_sample has not failed
+        # Since when the wind estimate has been valid without a break in the search, until
+        # it has settled (failsafes.wind_settle_s); then None for good.
+        self._wind_valid_since_s: float | None = None
+        self._wind_settled = mission.failsafes.wind_settle_s <= 0
         self.plume = PlumeSearch(
             mission, vehicle, event=self.event, warn_once=self.warn_once, failsafes=self.failsafes
         )
@@ -315,9 +319,20 @@ class MissionRunner(VehicleControl):
     def search_step(self, tel: Telemetry, t_prev_s: float) -> None:
         """One navigator step: the search decides, wind validity may veto, command, log."""
         fs = self.mission.failsafes
-        wind_ok = tel.wind_valid(fs.wind_stale_s, fs.max_wind_m_s)
+        valid = tel.wind_valid(fs.wind_stale_s, fs.max_wind_m_s)
+        if not valid and not self._wind_settled:
+            self._wind_valid_since_s = None
+        settling = valid and not self._wind_settling_done(tel.t_s)
+        wind_ok = valid and not settling
         vn, ve, detected = self.plume.step(tel, t_prev_s, tel.wind_ned_m_s if wind_ok else (0.0, 0.0))
-        if not wind_ok:
+        if settling:
+            self.warn_once(
+                "wind_settling",
+                f"waiting for the wind estimate to settle ({fs.wind_settle_s:g} s valid): holding position",
+            )
+            self.phase = MissionPhase.WIND_HOLD
+            vn, ve = 0.0, 0.0
+        elif not wind_ok:
             # Never fly blind: hover in place (still in offboard) until wind is back.
             self.warn_once("wind_missing", "wind estimate missing or invalid: holding position")
             self.phase = MissionPhase.WIND_HOLD
@@ -332,6 +347,18 @@ class MissionRunner(VehicleControl):
             )
         self.command(vn, ve, self.mission.search_altitude_m)
         self.record(tel, detected)
+
+    def _wind_settling_done(self, t_s: float) -> bool:
+        """Called with a valid wind: whether it has now been valid for ``wind_settle_s`` in
+        the search without a break (once settled, for good; a break before restarts it)."""
+        if self._wind_settled:
+            return True
+        if self._wind_valid_since_s is None:
+            self._wind_valid_since_s = t_s
+        if t_s - self._wind_valid_since_s >= self.mission.failsafes.wind_settle_s:
+            self._wind_settled = True
+            self.event(f"wind estimate settled ({self.mission.failsafes.wind_settle_s:g} s valid)")
+        return self._wind_settled
 
     # ---- the end
     def finish(self, action: Action | None) -> str | None:

@@ -288,6 +288,12 @@ class Failsafes:
     """Timeouts are vehicle time, s. (The odour sensor's freshness is ``sensor.stale_s``.)"""
 
     wind_stale_s: float = 2.0
+    # Before the search first navigates, the wind estimate must have been valid, without a
+    # break, this long in the air (hovering meanwhile, as the wind failsafe does). An
+    # autopilot learns wind only in the air, from drag, starting from zero (PX4 EKF2) or
+    # from a near-uninformed prior (ArduPilot EKF3), so its first seconds are a wrong wind
+    # (sim/sitl/CONTRACT.md, "Wind estimate"). 0: navigate as soon as it is valid.
+    wind_settle_s: float = 0.0
     # An older position (the estimator lost it) -> hold: the geofence needs a live one.
     position_stale_s: float = 1.0
     max_wind_m_s: float = 20.0
@@ -311,6 +317,7 @@ class Failsafes:
             "land_timeout_s",
         ):
             check_positive(n, getattr(self, n))
+        check_positive("wind_settle_s", self.wind_settle_s, allow_zero=True)
 
 
 @dataclass(frozen=True)
