@@ -68,7 +68,6 @@ arrival:                         # the pilot cannot know the source: no odour li
   near_level: null               # leash, upwind exit and lost engage once a reading >= this (null: at once)
   near_hold_s: null              # with near_level: ... only this long after the newest such reading (null: for good)
   confirm_level: null            # a re-entry confirms the edge only if it met a reading >= this (null: any)
-  weak_reentry: reset            # a weaker re-entry: reset the count of confirmations, or skip (leave it)
   max_entropy_bits: null         # infotaxis only: also arrive once the belief's entropy is <= this (bits), at its maximum
 search:                          # before the first detection
   sweep: null                    # null: hover until odour | {width_m, leg_upwind_m, speed_m_s}: zigzag across

@@ -302,7 +302,7 @@ def test_the_rules_disengage_near_hold_s_after_the_newest_strong_reading():
     assert r.engaged(40.0)
 
 
-def _confirmations(confirm_level, readings, weak_reentry="reset"):
+def _confirmations(confirm_level, readings):
     """Upwind exits at the same edge, the first episode strong, then re-entries with these
     readings: the confirmations counted."""
     cfg = Arrival(
@@ -311,7 +311,6 @@ def _confirmations(confirm_level, readings, weak_reentry="reset"):
         return_m=1.0,
         min_reentries=5,
         confirm_level=confirm_level,
-        weak_reentry=weak_reentry,
     )
     r = ArrivalRule(cfg)
     t = 0.0
@@ -330,14 +329,6 @@ def test_only_strong_re_entries_confirm_the_edge_with_confirm_level():
     assert _confirmations(50.0, [60.0, 60.0]) == 2
     assert _confirmations(50.0, [60.0, 1.0]) == 0  # a weak one starts the count again
     assert _confirmations(50.0, [60.0, 1.0, 70.0]) == 1
-
-
-def test_weak_re_entries_skipped_neither_confirm_nor_reset():
-    assert _confirmations(50.0, [60.0, 1.0], weak_reentry="skip") == 1
-    assert _confirmations(50.0, [60.0, 1.0, 2.0, 70.0], weak_reentry="skip") == 2
-    assert _confirmations(50.0, [1.0, 1.0], weak_reentry="skip") == 0
-    with pytest.raises(ValueError, match="weak_reentry"):
-        Arrival(weak_reentry="ignore")
 
 
 def test_without_near_level_the_rules_engage_at_the_first_detection():

@@ -41,7 +41,6 @@ BAD = [
     ),
     ("old strategy key", "strategy:\n  odour_threshold: 0.1\n", "strategy.odour_threshold", "unknown key"),
     ("bad threshold", "sensor:\n  threshold: 0\n", "sensor.threshold", "> 0"),
-    ("bad weak re-entry", "arrival:\n  weak_reentry: ignore\n", "arrival.weak_reentry", "must be one of"),
     ("negative wind settle", "failsafes:\n  wind_settle_s: -5\n", "failsafes.wind_settle_s", ">= 0"),
     (
         "infotaxis cell not dividing the grid",

@@ -140,10 +140,6 @@ class Arrival:
     # A gap in a meandering plume is re-entered among weak, old puffs; the source's end
     # among young, strong ones.
     confirm_level: float | None = None
-    # What such a weak re-entry does to the count: "reset" starts it again, "skip" leaves it
-    # as it was (the episode neither confirms nor refutes the edge). Near the source a
-    # lagged sensor's readings of the thin, young plume's edge are often weak too.
-    weak_reentry: str = "reset"
     # Infotaxis only (refused with another strategy): arrival is also declared once the
     # belief's entropy is at most this many bits, and the vehicle flies to the belief's
     # maximum (None: off; plume_pilot.mission.belief).
@@ -151,8 +147,6 @@ class Arrival:
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
-        if self.weak_reentry not in ("reset", "skip"):
-            raise ValueError(f"weak_reentry: must be one of ['reset', 'skip'], got {self.weak_reentry!r}")
         for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits"):
             if getattr(self, n) is not None:
                 check_positive(n, getattr(self, n))

@@ -299,9 +299,7 @@ class ArrivalRule:
                 self.confirmations = 0
                 self.edge.edge_moved()
             elif upwind and c.confirm_level is not None and self.edge.episode_peak < c.confirm_level:
-                # Re-entered among weak puffs: no confirmation of the source's end.
-                if c.weak_reentry == "reset":
-                    self.confirmations = 0
+                self.confirmations = 0  # re-entered among weak, old puffs: not the source's end
             elif upwind:
                 self.confirmations += 1
         edge = self.edge.edge()
