@@ -19,6 +19,11 @@
 #   TI 0.05 strong puffs reach 10-14 m downwind; the meander's gaps there were re-entered
 #   among readings of 1-5 and confirmed as the source's end (training seed 5000: a false
 #   arrival 6 m from the source).
+# - failsafes.wind_settle_s: hover until the autopilot's wind estimate has been valid 47 s
+#   in the air before navigating (the drag-fusion filter's time constant at PX4's default
+#   parameters, sim/sitl/CONTRACT.md "Wind estimate"; neither autopilot flags convergence,
+#   README "Wind as a real vehicle knows it"). Navigating at once, an ArduPilot start flew
+#   its first sweep leg downwind on the first, noisy estimate (training seed 5305).
 # No sensor threshold: the campaign fills in the SITL world's (plume.threshold).
 name: field
 takeoff_altitude_m: 2.0
@@ -59,3 +64,13 @@ max_mission_time_s: 600.0
 geofence: {radius_m: 70.0, max_altitude_m: 10.0, action: rtl}
 battery: {low_pct: 25.0, action: rtl}
 end_action: land
+# Training seeds 5300-5334 (missions/campaign/field_train.yaml, the first 35 of its 72
+# flights: start 20 m, every other factor; the full loop only), correct/false/missed/none,
+# success within 2 m [Wilson 95 %], final distance median / p90:
+#   wind_settle_s 0:  27/5/3/0, 0.71 [0.55, 0.84], 0.9 / 7.1 m
+#   wind_settle_s 47: 28/3/4/0, 0.69 [0.52, 0.81], 1.2 / 5.8 m
+# (TI 0.05: false 5 -> 3 of 12; TI 0.15: missed 0 -> 2 of 12). Not a significant difference
+# on 35 flights; kept for the false arrivals it removed and because a wrong early wind is a
+# real vehicle's, not the model's. Tried with it, no effect: a re-entry below confirm_level
+# leaving the count as it was instead of resetting it (seeds 5300-5319: all 20 identical).
+failsafes: {wind_settle_s: 47.0}
