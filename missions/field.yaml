@@ -72,5 +72,8 @@ end_action: land
 # (TI 0.05: false 5 -> 3 of 12; TI 0.15: missed 0 -> 2 of 12). Not a significant difference
 # on 35 flights; kept for the false arrivals it removed and because a wrong early wind is a
 # real vehicle's, not the model's. Tried with it, no effect: a re-entry below confirm_level
-# leaving the count as it was instead of resetting it (seeds 5300-5319: all 20 identical).
+# leaving the count as it was instead of resetting it (seeds 5300-5319: all 20 identical;
+# replayed on seed 5312's track, the count it kept was reset at the next exit anyway, by the
+# edge moving). The max-time misses there circle the source for minutes with mostly "lost"
+# exits (no odour for lost_s), which never confirm: that, not a level, is what limits them.
 failsafes: {wind_settle_s: 47.0}
