@@ -405,7 +405,8 @@ def test_bad_field_grid_values_exit_2_naming_file_key_and_reason(tmp_path, capsy
 
 
 def test_short_field_campaign_end_to_end(tmp_path, capsys):
-    """The bundled field campaign, two flights capped at 40 s: the structure only."""
+    """The bundled field campaign, two flights capped at 70 s (the field mission first waits
+    47 s for the wind estimate to settle): the structure only."""
     import csv
     import json
 
@@ -418,7 +419,7 @@ def test_short_field_campaign_end_to_end(tmp_path, capsys):
         "scenario: ../sitl/field.yaml", f"scenario: {src.parent.parent / 'sitl' / 'field.yaml'}"
     )
     p = tmp_path / "field.yaml"
-    p.write_text(text + "max_mission_time_s: 40\n")
+    p.write_text(text + "max_mission_time_s: 70\n")
     out = tmp_path / "out"
     assert main(["campaign", str(p), "--out", str(out), "--flights", "2", "--sitl-mode", "speed"]) == 0
     assert capsys.readouterr().err.count("] flight ") == 2
@@ -434,7 +435,10 @@ def test_short_field_campaign_end_to_end(tmp_path, capsys):
         assert {t["nav_phase"] for t in up} <= {"WAIT", "IN_PUFF", "SURGE"}  # never casts
         assert float(r["sim_s"]) > 30.0
         traj = list(csv.DictReader((out / "flights" / f"f{i:04d}" / "trajectory.csv").open()))
-        assert "SWEEP" in {t["phase"] for t in traj}  # it started outside the plume and swept
+        phases = [t["phase"] for t in traj]
+        # It waited for the wind estimate, then (outside the plume) swept.
+        assert "WIND_HOLD" in phases and "SWEEP" in phases
+        assert phases.index("WIND_HOLD") < phases.index("SWEEP")
     s = json.loads((out / "summary.json").read_text())
     assert s["flights"] == 2 and set(s["full_minus_upwind"]) == {"0.5", "1", "2"}
     assert set(s["full_minus_upwind_sitl"]) == {"0.5", "1", "2"} and s["kinds"]["upwind_sitl"]["flights"] == 2
