@@ -40,13 +40,19 @@ def test_every_package_is_listed_in_pyproject() -> None:
     assert listed - source_packages() == {"plume_pilot.missions"}
 
 
-def test_mavsdk_is_a_test_dependency_only() -> None:
+def test_mavsdk_is_optional_and_only_its_backend_imports_it() -> None:
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     assert not any(d.startswith("mavsdk") for d in project["dependencies"])
-    assert any(d.startswith("mavsdk") for d in project["optional-dependencies"]["test"])
+    for extra in ("test", "mavsdk"):
+        assert any(d.startswith("mavsdk") for d in project["optional-dependencies"][extra])
+    backend = REPO / "plume_pilot" / "vehicle" / "mavsdk"
     for top in TOPS:
         for f in (REPO / top).rglob("*.py"):
-            assert "mavsdk" not in f.read_text(), f
+            if backend not in f.parents:
+                assert "import mavsdk" not in f.read_text() and "from mavsdk" not in f.read_text(), f
+    # Importing the backend (or the CLI) never imports mavsdk: only making a vehicle does.
+    code = "import sys, plume_pilot.vehicle.mavsdk, plume_pilot.cli; assert 'mavsdk' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
 @pytest.fixture(scope="module")

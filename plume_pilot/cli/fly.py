@@ -87,6 +87,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "consume its vehicle time in order, so it waits for the pilot",
     )
     p.add_argument(
+        "--backend",
+        choices=("pymavlink", "mavsdk"),
+        default="pymavlink",
+        help="the MAVLink client under the pilot: pymavlink (the default; tlog, signing, "
+        "lockstep) or mavsdk (MAVSDK 4.x, pip install 'plume-pilot[mavsdk]': its Action and "
+        "Offboard plugins fly, its MavlinkDirect feeds the telemetry; no tlog, signing or "
+        "lockstep; a listening --connect needs a fixed port)",
+    )
+    p.add_argument(
         "--signing-key",
         default=None,
         metavar="KEY",
@@ -150,6 +159,11 @@ def run_fly(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"plume-pilot fly: error: --signing-key: {e}", file=sys.stderr)
         return 2
+    if args.backend == "mavsdk":
+        bad = backend_refusal(args, url)
+        if bad:
+            print(f"plume-pilot fly: error: --backend mavsdk: {bad}", file=sys.stderr)
+            return 2
     log_dir = Path(args.log) if args.log else default_log_dir()
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -177,7 +191,12 @@ def run_fly(args: argparse.Namespace) -> int:
     # signing_key only when asked: a backend without signing still flies unsigned.
     signing = {"signing_key": key} if key is not None else {}
     try:
-        vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog", lockstep=args.lockstep, **signing)
+        if args.backend == "mavsdk":
+            from plume_pilot.vehicle.mavsdk import MavsdkVehicle
+
+            vehicle = MavsdkVehicle(url)
+        else:
+            vehicle = MavlinkVehicle(url, tlog=log_dir / "flight.tlog", lockstep=args.lockstep, **signing)
     except BaseException:
         for s in (source, anemometer):
             if s is not None:
@@ -259,6 +278,23 @@ def run_fly(args: argparse.Namespace) -> int:
         )
         return 3 if o.exit_code in (0, 1) else o.exit_code
     return o.exit_code
+
+
+def backend_refusal(args: argparse.Namespace, url: str) -> str | None:
+    """Why ``--backend mavsdk`` cannot fly as asked (bad input), or None."""
+    if args.lockstep:
+        return "no --lockstep (MAVSDK answers the SITL's TIMESYNC from its own clock)"
+    if args.signing_key is not None:
+        return "no --signing-key (not wired through MAVSDK here)"
+    try:
+        from plume_pilot.vehicle.mavsdk import mavsdk_url
+        from plume_pilot.vehicle.mavsdk.vehicle import import_mavsdk
+
+        mavsdk_url(url)
+        import_mavsdk()
+    except (ValueError, ImportError) as e:
+        return str(e)
+    return None
 
 
 # Wall seconds between the "still waiting" lines while fly waits for a heartbeat.
