@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -49,7 +50,7 @@ def test_mavsdk_is_optional_and_only_its_backend_imports_it() -> None:
     for top in TOPS:
         for f in (REPO / top).rglob("*.py"):
             if backend not in f.parents:
-                assert "import mavsdk" not in f.read_text() and "from mavsdk" not in f.read_text(), f
+                assert not re.search(r"^\s*(import|from) mavsdk\b", f.read_text(), re.M), f
     # Importing the backend (or the CLI) never imports mavsdk: only making a vehicle does.
     code = "import sys, plume_pilot.vehicle.mavsdk, plume_pilot.cli; assert 'mavsdk' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
