@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from plume_common.errors import ParameterError
 from plume_common.sensor_presets import odour_preset
 from sim.config import WorldConfig
+from sim.sitl.default_rates import TELEMETRY_RATES
 
 # Longest odour time constant accepted, s (MOX recovery: up to tens of seconds).
 _MAX_ODOUR_TAU_S = 60.0
@@ -357,6 +358,8 @@ class Scenario:
     vehicle_start_ned_m: list[float] = field(default_factory=lambda: [20.0, 0.0, 0.0])
     vehicle_start_yaw_deg: float = 0.0
     local_origin: str = "home"
+    # Default stream rates: "sitl" (the SITL's table) or "flavour" (sim.sitl.default_rates).
+    telemetry_rates: str = "sitl"
     radii_m: list[float] = field(default_factory=lambda: [0.5, 1.0])
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     sensors: SensorParams = field(default_factory=SensorParams)
@@ -395,6 +398,11 @@ class Scenario:
         if self.local_origin not in LOCAL_ORIGINS:
             raise ParameterError(
                 "local_origin", f"must be one of {', '.join(LOCAL_ORIGINS)}, got {self.local_origin!r}"
+            )
+        if self.telemetry_rates not in TELEMETRY_RATES:
+            raise ParameterError(
+                "telemetry_rates",
+                f"must be one of {', '.join(TELEMETRY_RATES)}, got {self.telemetry_rates!r}",
             )
         if not self.radii_m:
             raise ParameterError("radii_m", "need at least one radius")

@@ -15,6 +15,7 @@ from sim.plume import reference_threshold
 from sim.sitl import imu
 from sim.sitl import modes as M
 from sim.sitl.battery import Battery
+from sim.sitl.default_rates import default_rates_hz, streams_from_boot
 from sim.sitl.estimators import OdourSensor, WindEstimator
 from sim.sitl.kinematics import GRAVITY_M_S2, VehicleState
 from sim.sitl.mode_machine import ModeMachine
@@ -77,19 +78,6 @@ _PX4_ESTIMATOR = (
     | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
 )
 
-# Default telemetry rates, Hz (sim time). Wind and odour come from the scenario.
-DEFAULT_RATES_HZ = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 2.0,
-    "EXTENDED_SYS_STATE": 2.0,
-    "ATTITUDE": 10.0,
-    "LOCAL_POSITION_NED": 20.0,
-    "GLOBAL_POSITION_INT": 10.0,
-    "GPS_RAW_INT": 2.0,
-    "HOME_POSITION": 0.5,
-    "BATTERY_STATUS": 1.0,
-}
-
 
 class Telemetry:
     def __init__(
@@ -128,9 +116,8 @@ class Telemetry:
 
         # Schedule: name -> [period_us or None, next_due_us].
         sens = scenario.sensors
-        rates = dict(DEFAULT_RATES_HZ)
-        rates["WIND_COV" if self.px4 else "WIND"] = sens.wind_rate_hz
-        rates["ODOR"] = sens.odour_rate_hz
+        rates = default_rates_hz(scenario.telemetry_rates, self.px4, sens.wind_rate_hz, sens.odour_rate_hz)
+        self._later_streams_on = streams_from_boot(scenario.telemetry_rates, self.px4)
         if lockstep_timesync:
             rates["TIMESYNC"] = 10.0
         self.default_period_us = {k: int(round(1e6 / v)) for k, v in rates.items()}
@@ -205,8 +192,9 @@ class Telemetry:
         """A stream another part builds (the mission protocol's MISSION_CURRENT)."""
         self.builders[name] = builder
         self.names_by_id[mid] = name
-        self.default_period_us[name] = int(round(1e6 / rate_hz))
-        self.streams[name] = [self.default_period_us[name], 0]
+        if self._later_streams_on:
+            self.default_period_us[name] = int(round(1e6 / rate_hz))
+        self.streams[name] = [self.default_period_us.get(name), 0]
         self.next_due_us = min(self.next_due_us, self.clock.t_us)
 
     def set_interval(self, name: str, period_us: int | None) -> None:
