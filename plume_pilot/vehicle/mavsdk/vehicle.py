@@ -185,6 +185,7 @@ class MavsdkVehicle(Vehicle):
             ("SYS_STATUS", 2.0),
             ("GLOBAL_POSITION_INT", 5.0),
             (wind, 5.0),
+            ("ATTITUDE", 5.0),  # the heading the offboard setpoints hold
         ):
             if name not in self.state.seen:
                 msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
