@@ -76,3 +76,31 @@ def test_the_default_is_still_the_sitl_table(flavour):
 def test_a_bad_choice_is_named():
     with pytest.raises(ParameterError, match="telemetry_rates"):
         scenario(telemetry_rates="px4")
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_the_pilot_flies_on_the_flavours_own_rates(tmp_path, flavour):
+    """Lockstep, the pymavlink pilot against each flavour's own defaults: on ArduCopter it
+    gets no position until it asks (its connect asks for what is missing), on PX4 the onboard
+    link's 100 Hz ATTITUDE and 50 Hz GLOBAL_POSITION_INT come on top. Both take off, search
+    and land as on the SITL's table."""
+    import yaml
+
+    from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
+    from plume_pilot.mission import load_mission
+    from plume_pilot.testing import fly_against_sitl, start_sitl
+
+    sc = yaml.safe_load(DEMO_SCENARIO.read_text())
+    sc.update({"telemetry_rates": "flavour", "vehicle_start_ned_m": [0.2, 8.0, 0.0]})
+    sp = tmp_path / "scenario.yaml"
+    sp.write_text(yaml.safe_dump(sc))
+    m = yaml.safe_load(DEMO_MISSION.read_text())
+    m["max_mission_time_s"] = 40.0
+    mp = tmp_path / "mission.yaml"
+    mp.write_text(yaml.safe_dump(m))
+    with start_sitl(sp, autopilot=flavour, seed=3, workdir=tmp_path / "sitl", duration_s=200.0) as sitl:
+        report = fly_against_sitl(load_mission(mp), sitl, log_dir=tmp_path / "log")
+    s, final = report.summary, report.final
+    assert s["outcome"] in ("arrived", "max_time", "plume_lost") and s["times_s"]["search"] is not None, s
+    assert final["landed"] and not final["failsafes"] and final["closest_approach_m"] < 8.0
+    assert any(e["event"] == "liftoff" for e in report.truth_events)
