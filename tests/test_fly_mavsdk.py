@@ -142,7 +142,9 @@ def test_cli_flies_to_the_source_through_mavsdk(tmp_path, autopilot):
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_wind_missing_holds_through_mavsdk(tmp_path, autopilot):
     sp, mp = write_files(
-        tmp_path, scenario={"faults": {"wind_silent_after_s": 10.0}}, mission={"max_mission_time_s": 30.0}
+        tmp_path,
+        scenario={"faults": {"wind_silent_after_s": 10.0}},
+        mission={"max_mission_time_s": 30.0, "end_action": "rtl"},  # MAVSDK's return_to_launch
     )
     with sitl(tmp_path, sp, autopilot, seed=0, duration_s=200.0) as proc:
         port = proc.wait_port(30)
@@ -158,6 +160,8 @@ def test_wind_missing_holds_through_mavsdk(tmp_path, autopilot):
     still = [s for s in states if 17.0 < s["t_s"] < 29.0]
     assert still and max(math.hypot(*s["vel_ned_m_s"][:2]) for s in still) < 0.1
     assert summary["outcome"] == "max_time" and final["landed"] and not final["failsafes"]
+    rtl = "AUTO.RTL" if autopilot == "px4" else "RTL"
+    assert ev(events, "mode_change", to=rtl, cause="command") and summary["end_action"] == "rtl"
 
 
 @pytest.mark.parametrize("autopilot,mode", [("px4", "POSCTL"), ("ardupilot", "LOITER")])
