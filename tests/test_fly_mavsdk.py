@@ -116,6 +116,19 @@ def test_cli_refuses_what_mavsdk_cannot_do(tmp_path):
         assert "Traceback" not in r.stderr
 
 
+def test_cli_without_mavsdk_says_how_to_install_it(tmp_path):
+    _, mp = write_files(tmp_path)
+    code = (
+        "import sys; sys.modules['mavsdk'] = None\n"  # as if not installed: import fails
+        "from plume_pilot.cli import main\n"
+        f"sys.exit(main(['fly', '--backend', 'mavsdk', '--mission', {str(mp)!r}, "
+        f"'--connect', 'udpout:127.0.0.1:9', '--log', {str(tmp_path / 'log')!r}]))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "pip install 'plume-pilot[mavsdk]'" in r.stderr and "Traceback" not in r.stderr
+
+
 # ---------------------------------------------------------------------- flights
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_cli_flies_to_the_source_through_mavsdk(tmp_path, autopilot):
