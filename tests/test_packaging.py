@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -40,13 +41,19 @@ def test_every_package_is_listed_in_pyproject() -> None:
     assert listed - source_packages() == {"plume_pilot.missions"}
 
 
-def test_mavsdk_is_a_test_dependency_only() -> None:
+def test_mavsdk_is_optional_and_only_its_backend_imports_it() -> None:
     project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
     assert not any(d.startswith("mavsdk") for d in project["dependencies"])
-    assert any(d.startswith("mavsdk") for d in project["optional-dependencies"]["test"])
+    for extra in ("test", "mavsdk"):
+        assert any(d.startswith("mavsdk") for d in project["optional-dependencies"][extra])
+    backend = REPO / "plume_pilot" / "vehicle" / "mavsdk"
     for top in TOPS:
         for f in (REPO / top).rglob("*.py"):
-            assert "mavsdk" not in f.read_text(), f
+            if backend not in f.parents:
+                assert not re.search(r"^\s*(import|from) mavsdk\b", f.read_text(), re.M), f
+    # Importing the backend (or the CLI) never imports mavsdk: only making a vehicle does.
+    code = "import sys, plume_pilot.vehicle.mavsdk, plume_pilot.cli; assert 'mavsdk' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
 
 
 @pytest.fixture(scope="module")
