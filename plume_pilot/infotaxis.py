@@ -44,6 +44,7 @@ flight would give the vehicle's position instead (``position_m`` of :meth:`step`
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -70,12 +71,19 @@ class InfotaxisNavigator:
     """N fliers flying infotaxis; ``params.infotaxis`` holds the grid, the decision rate and
     the encounter model."""
 
-    def __init__(self, params: NavigatorParams, seeds: np.ndarray) -> None:
+    def __init__(self, params: NavigatorParams, seeds: np.ndarray, compiled: bool = False) -> None:
         if params.strategy is not Strategy.INFOTAXIS:
             raise ValueError(f"strategy: InfotaxisNavigator flies infotaxis, got {params.strategy.value}")
         self.params = params
         ip: InfotaxisParams = params.infotaxis
         self.seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1).copy()
+        # The belief's update and the entropy terms in plume_pilot._infotaxis_kernel
+        # (numba; within float tolerance of this module's numpy, which defines them).
+        self.compiled = bool(compiled)
+        m = ip.model
+        self._model_row = np.array(
+            [m.diffusivity_m2_s, m.lifetime_s, math.log(m.amplitude_hz), m.sensor_m], dtype=float
+        )
         n = self.seeds.size
         self.cell_u, self.cell_w = ip.cell_centres_m()
         g = self.cell_u.size
@@ -131,6 +139,14 @@ class InfotaxisNavigator:
     # -- the belief ------------------------------------------------------------------------
     def _flush_clean(self, idx: np.ndarray) -> None:
         """Apply the no-detection factors of the leg flown since the last decision."""
+        if self.compiled:
+            from plume_pilot import _infotaxis_kernel as ik
+
+            ik.flush_clean(
+                idx, self.log_b, self.leg_clean_s, self.leg_start, self.pos, self.origin, self.axis,
+                self.wind_speed, self.cell_u, self.cell_w, self._model_row,
+            )  # fmt: skip
+            return
         has = self.leg_clean_s[idx] > 0
         j = idx[has]
         if j.size:
@@ -141,13 +157,33 @@ class InfotaxisNavigator:
         self.leg_start[idx] = self.pos[idx]
 
     def _hit(self, idx: np.ndarray, dt_s: float) -> None:
+        if self.compiled:
+            from plume_pilot import _infotaxis_kernel as ik
+
+            ik.hit(
+                idx, float(dt_s), self.log_b, self.pos, self.origin, self.axis, self.wind_speed,
+                self.cell_u, self.cell_w, self._model_row,
+            )  # fmt: skip
+            return
         u, w = self._wind_frame(idx, self.pos[idx])
         r = np.exp(self._log_rate(idx, u, w))
         self.log_b[idx] += np.log(-np.expm1(-np.maximum(r * max(dt_s, 1e-6), 1e-300)))
 
-    def _decide(self, idx: np.ndarray, t_s: float) -> None:
+    def expected_entropy_change(self, idx: np.ndarray) -> np.ndarray:
+        """Delta S (k, 4) of each move of fliers ``idx`` (Eq. 2), after applying their leg's
+        no-detection factors and renormalising their belief (in the log domain)."""
         ip, p = self.params.infotaxis, self.params
         self._flush_clean(idx)
+        step = p.ground_speed_m_s * ip.decision_interval_s
+        if self.compiled:
+            from plume_pilot import _infotaxis_kernel as ik
+
+            out = np.empty((idx.size, 4))
+            ik.expected_entropy_change(
+                idx, self.log_b, self.pos, self.origin, self.axis, self.wind_speed, self.cell_u,
+                self.cell_w, self._model_row, _MOVES, step, ip.decision_interval_s, 0.5 * ip.cell_m, out,
+            )  # fmt: skip
+            return out
         lb = self.log_b[idx]
         lb = lb - lb.max(axis=1, keepdims=True)
         self.log_b[idx] = lb  # renormalised in the log domain (the scale is irrelevant)
@@ -155,7 +191,6 @@ class InfotaxisNavigator:
         b /= b.sum(axis=1, keepdims=True)
         lb = np.log(np.maximum(b, 1e-300))
         _, s = _entropy_terms(b, lb)
-        step = p.ground_speed_m_s * ip.decision_interval_s
         u0, w0 = self._wind_frame(idx, self.pos[idx])
         u = u0[:, None] + step * _MOVES[:, 0]
         w = w0[:, None] + step * _MOVES[:, 1]
@@ -172,11 +207,21 @@ class InfotaxisNavigator:
         z_rest = np.maximum(z_hit + z_miss, 1e-300)
         rho1 = z_hit / z_rest
         s0 = s[:, None]
-        d_s = -p_f * s0 + (1.0 - p_f) * (rho1 * (s_hit - s0) + (1.0 - rho1) * (s_miss - s0))
-        tie = np.stack(
-            [_uniform(self.seeds[idx], self.decisions[idx], _TIE_STREAM + 4 * m) for m in range(4)], 1
-        )
-        best = np.argmin(d_s + _TIE_SCALE * tie, axis=1)
+        return -p_f * s0 + (1.0 - p_f) * (rho1 * (s_hit - s0) + (1.0 - rho1) * (s_miss - s0))
+
+    def _decide(self, idx: np.ndarray, t_s: float) -> None:
+        ip, p = self.params.infotaxis, self.params
+        d_s = self.expected_entropy_change(idx)
+        if self.compiled:
+            from plume_pilot import _infotaxis_kernel as ik
+
+            best = np.empty(idx.size, dtype=np.int64)
+            ik.best_moves(idx, d_s, self.seeds, self.decisions, _TIE_STREAM, _TIE_SCALE, best)
+        else:
+            tie = np.stack(
+                [_uniform(self.seeds[idx], self.decisions[idx], _TIE_STREAM + 4 * m) for m in range(4)], 1
+            )
+            best = np.argmin(d_s + _TIE_SCALE * tie, axis=1)
         new = _MOVES[best]
         self.state.counter_turns[idx] += np.any(new != self.heading[idx], axis=1) & (self.decisions[idx] > 0)
         self.heading[idx] = new
@@ -286,9 +331,11 @@ class InfotaxisNavigator:
         return out
 
 
-def make_navigator(params: NavigatorParams, seeds: np.ndarray) -> Navigator | InfotaxisNavigator:
-    """The navigator of ``params.strategy``: infotaxis here, the cast-and-surge family's
-    ``navigation.Navigator`` otherwise."""
+def make_navigator(
+    params: NavigatorParams, seeds: np.ndarray, compiled: bool = False
+) -> Navigator | InfotaxisNavigator:
+    """The navigator of ``params.strategy``: infotaxis here (``compiled``: its belief and
+    decision in the numba twin), the cast-and-surge family's ``navigation.Navigator`` otherwise."""
     if params.strategy is Strategy.INFOTAXIS:
-        return InfotaxisNavigator(params, seeds)
+        return InfotaxisNavigator(params, seeds, compiled)
     return Navigator(params, seeds)

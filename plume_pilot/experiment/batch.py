@@ -12,13 +12,15 @@ every statistic, as in the paper.
 Two implementations of that loop: :func:`_fly`, one numpy step per call (the reference, and
 the path of whatever the compiled one does not support), and ``experiment.fused`` (both
 passes in one compiled loop), which gives the same rows bit for bit. ``infotaxis``
-(``plume_pilot.infotaxis``) has no compiled kernel: its groups, and their upwind twins,
-always fly the numpy path (:func:`compiled_path`). Rows come from the
-trajectories through the shared ``metrics.flight_metrics`` either way.
+(``plume_pilot.infotaxis``) is not in the fused loop: its groups fly this module's loop
+(:func:`compiled_path`), with the belief and decision compiled when the kernels are
+(``plume_pilot._infotaxis_kernel``), and their upwind twins the fused loop where it applies.
+Rows come from the trajectories through the shared ``metrics.flight_metrics`` either way.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -111,7 +113,10 @@ def build_fields(
     obs, _ = env.reset(field_ss)
     seeds = [flier_seeds(np.random.default_rng(field_streams(ss)[2]), n_fliers) for ss in field_ss]
     k_all = len(fields) * n_fliers
-    return FieldWorld(env, make_navigator(nav, np.concatenate(seeds)), OdourDetector(det, k_all), obs)
+    # Infotaxis's belief and decision compiled with the concentration kernels (same flights
+    # within float tolerance; plume_pilot._infotaxis_kernel).
+    navigator = make_navigator(nav, np.concatenate(seeds), compiled=kernels.backend() == "compiled")
+    return FieldWorld(env, navigator, OdourDetector(det, k_all), obs)
 
 
 def advance(
@@ -179,7 +184,13 @@ def run_batch(
         rows, paths, base_rows = _fly_fused(spec, group, batch, seed, base, start_half_width, on_progress)
     else:
         rows, paths = _fly(spec, group, batch, seed, group.navigator, start_half_width, on_progress, True)
-        base_rows, _ = _fly(spec, group, batch, seed, base, start_half_width, on_progress, False)
+        twins = dataclasses.replace(group, navigator=base)
+        if compiled_path(twins):  # the fused loop's two passes both twins: _fly's rows, bit for bit
+            _, _, base_rows = _fly_fused(spec, twins, batch, seed, base, start_half_width, None)
+            if on_progress is not None:
+                on_progress(len(base_rows))
+        else:
+            base_rows, _ = _fly(spec, group, batch, seed, base, start_half_width, on_progress, False)
     for r in rows:
         r["baseline"] = False
     for r in base_rows:
