@@ -161,3 +161,19 @@ def test_bench_infotaxis_step_times_every_step(capsys: pytest.CaptureFixture) ->
     assert r["step budget (ms)"] == 100.0
     assert cli.main(["bench", "--infotaxis-step", "--infotaxis-flights", "0"]) == 2
     assert "--infotaxis-flights must be >= 1" in capsys.readouterr().err
+
+
+def test_bench_infotaxis_speed_measures_both_side_by_side(capsys: pytest.CaptureFixture) -> None:
+    from plume_pilot.bench.infotaxis_speed import bench_infotaxis_speed
+
+    r = bench_infotaxis_speed(1, 6, time_limit_s=8.0, nav_steps=40, repeats=1)
+    for k in (
+        "infotaxis compiled flier-steps/s (wall, median)",
+        "cast-and-surge Navigator flier-steps/s (wall, median)",
+    ):
+        assert r[k] > 0
+    assert r["compiled / numpy (wall)"] > 0 and r["infotaxis batch CPU (s)"] > 0
+    # The belief dominates a flier's state: 960 cells of float64, 7.7 kB.
+    assert 7.68 <= r["navigator state per flier (kB)"] < 9.0
+    assert cli.main(["bench", "--infotaxis-speed", "--infotaxis-repeats", "0"]) == 2
+    assert "--infotaxis-repeats must be >= 1" in capsys.readouterr().err

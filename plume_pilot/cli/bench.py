@@ -122,6 +122,14 @@ def _register_soak(p: argparse.ArgumentParser) -> None:
     )
     i.add_argument("--infotaxis-step", action="store_true", help="run only this measurement")
     i.add_argument("--infotaxis-flights", type=int, default=3, help="flights timed (world seeds 0..)")
+    s = p.add_argument_group(
+        "infotaxis in the experiments (--infotaxis-speed)",
+        "The navigator alone (compiled twin, numpy reference, cast-and-surge; flier-steps/s, "
+        "medians and ratios), a runner batch of --fields x --fliers for 300 s flown by infotaxis and "
+        "by crossing_time on the same fields (wall and CPU), and memory per flier.",
+    )
+    s.add_argument("--infotaxis-speed", action="store_true", help="run only this measurement")
+    s.add_argument("--infotaxis-repeats", type=int, default=3, help="runs of the navigator alone")
     g.add_argument("--soak", action="store_true", help="run the robustness soak instead of the bench")
     g.add_argument("--frames", type=int, default=100_000, help="junk datagrams over the junk flights")
     g.add_argument("--flights", type=int, default=50, help="consecutive lockstep flights")
@@ -164,6 +172,16 @@ def run(args: argparse.Namespace) -> int:
         _print_section(
             "the pilot's step with infotaxis", bench_infotaxis_step(args.infotaxis_flights), sys.stdout
         )
+        return 0
+    if getattr(args, "infotaxis_speed", False):
+        from plume_pilot.bench.infotaxis_speed import bench_infotaxis_speed
+
+        for name in ("fields", "fliers", "infotaxis_repeats"):
+            if getattr(args, name) < 1:
+                print(f"plume-pilot bench: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+                return 2
+        res = bench_infotaxis_speed(args.fields, args.fliers, repeats=args.infotaxis_repeats)
+        _print_section("infotaxis in the experiments", res, sys.stdout)
         return 0
     if getattr(args, "vehicle_step", None):
         from plume_pilot.report.vehicle_step import write_step_figure
