@@ -50,3 +50,32 @@ def test_bad_arguments_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main([]) == 2
     assert main([f"a={tmp_path}", str(tmp_path / "o")]) == 2
     assert "no flights.csv" in capsys.readouterr().err
+
+
+def _summary(d: Path, sweep: dict, fixed: dict) -> None:
+    import json
+
+    exp = {"sweep": sweep, "fixed": fixed, "n_fields": 1, "fliers_per_field": 4, "seed": 2018}
+    (d / "summary.json").write_text(
+        json.dumps({"experiment": d.name, "seed": 2018, "config": {"experiment": exp}})
+    )
+
+
+def test_strategies_on_the_same_worlds_get_a_section_and_a_paired_difference(tmp_path: Path) -> None:
+    from plume_pilot.report.strategies import section
+
+    twins = [True, False, False, False]
+    a = _out(tmp_path, "a", [True, True, True, False], twins)
+    b = _out(tmp_path, "b", [True, False, False, False], twins)
+    c = _out(tmp_path, "c", [False, False, False, False], twins)
+    ti = {"wind.turbulence_intensity": [0.15]}
+    _summary(a, ti, {})
+    _summary(b, ti, {"navigator.strategy": "infotaxis"})
+    _summary(c, {"wind.meandering": [0.1]}, {})  # another sweep: not the same worlds
+    lines, pngs = section({"a": a, "b": b, "c": c}, tmp_path)
+    text = "\n".join(lines)
+    assert "## Strategies on the same worlds" in text and "`a`, `b`" in text and "`c`" not in text
+    # b's best other is a, on the same four fliers: 1/4 - 3/4.
+    assert "| b | 0.15 | 0.15m | 4 | 0.250" in text and "a: -0.500" in text
+    assert pngs == ["strategies.png"] and (tmp_path / "strategies.png").stat().st_size > 0
+    assert section({"a": a, "c": c}, tmp_path) == ([], [])

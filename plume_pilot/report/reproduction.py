@@ -20,6 +20,7 @@ from plume_pilot.report.figures import (
     fig_success_grid,
     fig_velocity_field,
 )
+from plume_pilot.report.strategies import section as strategies_section
 from plume_pilot.report.tables import (
     GUST_KEY,
     MEANDER_KEY,
@@ -38,7 +39,9 @@ from plume_pilot.report.tables import (
 )
 
 
-def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
+def reproduction_md(summaries: dict[str, dict], figures: list[str], extra: list[str] | None = None) -> str:
+    """The report over ``summaries``; ``extra``: sections of their own (e.g. strategies on
+    the same worlds, ``report.strategies``) placed after the groups' tables."""
     lines = [
         "# Reproduction of Liberzon et al. (2018)",
         "",
@@ -106,6 +109,7 @@ def reproduction_md(summaries: dict[str, dict], figures: list[str]) -> str:
             )
     for name, s in summaries.items():
         lines += group_table(name, s)
+    lines += list(extra or [])
     lines += [
         "",
         "## The paper's conclusions, measured",
@@ -308,4 +312,6 @@ class CombinedReport:
         for name in summaries:
             for png in sorted(where[name].glob("fig*.png")):
                 figures.append(str(png.relative_to(self.out)))
-        (self.out / "REPRODUCTION.md").write_text(reproduction_md(summaries, figures))
+        # Strategies flown on the same worlds (missions/strategies/): side by side.
+        extra, pngs = strategies_section(where, self.out)
+        (self.out / "REPRODUCTION.md").write_text(reproduction_md(summaries, pngs + figures, extra))
