@@ -37,6 +37,11 @@ without detection), ``search_cycles`` (contacts lost: a detection episode ended)
 ``counter_turns`` (decisions that changed the heading), ``t_c_s`` (the last crossing's
 duration); ``casts_begun``/``legs_begun`` their integer counts.
 
+Compiled: with ``compiled=True`` (the experiment runner's choice whenever the kernels are
+compiled) the belief's factors, the entropy terms and the choice run in
+``plume_pilot._infotaxis_kernel``, within float tolerance of the numpy code here, which
+defines them; the pilot (N = 1) flies the numpy code.
+
 Position: the navigator integrates its own commanded velocity (dead reckoning), which is
 the flier's position in the experiments (``experiment.env`` flies the command exactly);
 flight would give the vehicle's position instead (``position_m`` of :meth:`step`).
