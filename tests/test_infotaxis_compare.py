@@ -79,3 +79,17 @@ def test_strategies_on_the_same_worlds_get_a_section_and_a_paired_difference(tmp
     assert "| b | 0.15 | 0.15m | 4 | 0.250" in text and "a: -0.500" in text
     assert pngs == ["strategies.png"] and (tmp_path / "strategies.png").stat().st_size > 0
     assert section({"a": a, "c": c}, tmp_path) == ([], [])
+
+
+@pytest.mark.parametrize("sub", ["strategies", "strategies/far"])
+def test_the_strategies_files_fly_the_same_worlds(sub: str) -> None:
+    """Every file of a comparison has the same groups, fields, starts, batching and seed,
+    and they differ in the strategy only."""
+    from plume_pilot.experiment import load_spec
+
+    files = sorted((Path(__file__).resolve().parents[1] / "missions" / sub).glob("*.yaml"))
+    assert [f.stem for f in files] == ["centred", "expanding", "infotaxis", "paper"]
+    specs = [load_spec(f)[0] for f in files]
+    keys = ("sweep", "n_fields", "fliers_per_field", "fields_per_batch", "start", "time_limit_s", "seed")
+    assert len({tuple(repr(getattr(s, k)) for k in keys) for s in specs}) == 1
+    assert len({repr(s.fixed) for s in specs}) == 4
