@@ -71,7 +71,9 @@ def _navigator_rates(n: int, steps: int, repeats: int, seed: int) -> dict[str, A
         "infotaxis numpy reference flier-steps/s (CPU)": cpu["numpy"],
         "compiled / numpy (wall)": rate["compiled"] / rate["numpy"],
         "compiled / numpy (CPU)": cpu["compiled"] / cpu["numpy"],
+        "cast-and-surge Navigator flier-steps/s (CPU)": cpu["cast"],
         "cast-and-surge / infotaxis compiled (wall)": rate["cast"] / rate["compiled"],
+        "cast-and-surge / infotaxis compiled (CPU)": cpu["cast"] / cpu["compiled"],
     }
 
 
@@ -132,6 +134,7 @@ def bench_infotaxis_speed(
     res["infotaxis flier-steps flown (started fliers)"] = f"{info['steps']:,} ({info['started']} started)"
     res["infotaxis batch flier-steps/s (wall)"] = info["steps"] / info["wall"]
     res["infotaxis batch flier-steps/s (CPU)"] = info["steps"] / info["cpu"]
+    res["crossing_time batch flier-steps/s (CPU), fused loop"] = cast["steps"] / cast["cpu"]
     per = _state_bytes_per_flier()
     kept = (round(time_limit_s / _DT_S) + 1) * (2 * 8 + 1)  # trajectory float64 x 2, onset bool
     res["navigator state per flier (kB)"] = per / 1e3
