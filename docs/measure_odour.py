@@ -7,7 +7,8 @@ of 20 seeds, and their false detections in 1500 s of clean air.
 
 ``python docs/measure_odour.py profile Z VERTICAL_RATIO``: the share of time C >= C* and the
 mean and largest C/C* on the centreline at height Z, for a source at 2 m and a reflecting
-ground source, in the demo world (3 seeds x 240 s at 4 Hz after 60 s).
+ground source, in the demo world (3 seeds x 240 s at 4 Hz after 60 s). VERTICAL_RATIO
+``surface_layer`` is ``plume.vertical_spread: surface_layer`` (``sim.vertical``) instead.
 """
 
 from __future__ import annotations
@@ -67,12 +68,18 @@ def delay() -> None:
         print(f"clean air, {k}: {hits} false detections in {n} readings ({n / 20:.0f} s)")
 
 
-def profile(z_m: float, vertical_ratio: float) -> None:
+def profile(z_m: float, vertical_ratio: str) -> None:
     sc = load_scenario("missions/sitl/demo.yaml")
     xs = np.array([0.5, 1, 2, 3, 5, 7.5, 10, 15, 20, 30, 40])
-    base = dataclasses.replace(sc.world.plume, vertical_ratio=vertical_ratio)
+    if vertical_ratio == "surface_layer":
+        base = dataclasses.replace(sc.world.plume, vertical_spread="surface_layer")
+    else:
+        base = dataclasses.replace(sc.world.plume, vertical_ratio=float(vertical_ratio))
     cases = {
-        "source at 2 m": dataclasses.replace(base, source_height_m=2.0),
+        # With a vertical spread of metres the 2 m source's puffs reach the ground too.
+        "source at 2 m": dataclasses.replace(
+            base, source_height_m=2.0, ground_reflection=base.vertical_spread == "surface_layer"
+        ),
         "ground, reflecting": dataclasses.replace(base, source_height_m=0.0, ground_reflection=True),
     }
     thr = reference_threshold(sc.world.plume)
@@ -97,4 +104,4 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["delay"]:
         delay()
     else:
-        profile(float(sys.argv[2]), float(sys.argv[3]))
+        profile(float(sys.argv[2]), sys.argv[3])

@@ -33,7 +33,7 @@ of the time detectable at 6 m, gaps about once a second), and at TI 0.05 gaps al
 release rates (Conner et al. 1980: ~70 ovipositor extrusions a minute in still air).
 So ``T`` = 1 s; ``missions/sensitivity/release_period.yaml`` varies it over 0.05-1 s at
 fixed ``q``.
-Its spread grows with age a: ``sigma_h = A_h a^B_h``, ``sigma_z = A_z a^B_z``.
+Its spread grows with age a: ``sigma_h = A_h a^B_h``, ``sigma_z = A_z a^B_z`` (A_z: ``sim.vertical``).
 
 Concentration, Eq. (1), summed over the live puffs:
 
@@ -87,7 +87,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plume_common.errors import ParameterError
-from sim import kernels, retire
+from sim import kernels, retire, vertical
 from sim.wind import FluctuationModel, PointWind, WindField
 
 # The rules' constants are public: compiled twins outside sim use them (sim.fastpath).
@@ -130,6 +130,8 @@ class PlumeParams:
     # The ground (z = 0) reflects: an image puff at -z0 (module docstring). Added after the
     # paper's runs: their recorded configurations leave it out while it is off.
     ground_reflection: bool = field(default=False, metadata={"omit_at_default": True})
+    # A_z's rule: paper (vertical_ratio A_h) or surface_layer (sigma_w; sim.vertical). As above.
+    vertical_spread: str = field(default="paper", metadata={"omit_at_default": True})
 
     def __post_init__(self) -> None:
         if not isinstance(self.advection, FluctuationModel):
@@ -159,10 +161,7 @@ class PlumeParams:
                 "source_height_m",
                 f"must be >= 0 (height above ground; below ground is no source), got {self.source_height_m}",
             )
-        if not isinstance(self.ground_reflection, bool):
-            raise ParameterError(
-                "ground_reflection", f"must be true or false, got {self.ground_reflection!r}"
-            )
+        vertical.check(self)
 
     @property
     def puff_mass(self) -> float:
@@ -203,7 +202,7 @@ def spread_coefficients(
             f"puff growth A_h = spread_coeff*TI*U must be > 0 (TI={turbulence_intensity}, "
             f"U={mean_speed_m_s})",
         )
-    return a_h, a_h * params.vertical_ratio
+    return a_h, vertical.coefficient(params, a_h, turbulence_intensity, mean_speed_m_s)
 
 
 def max_detectable_age(params: PlumeParams, a_h: float, a_z: float, threshold: float) -> float:
