@@ -330,7 +330,7 @@ class MissionRunner(VehicleControl):
                 if self.plume.sweeping
                 else MissionPhase.SEARCH
             )
-        self.command(vn, ve, self.mission.search_altitude_m)
+        self.command(vn, ve, self.mission.tracking_altitude_m(self.plume.t_first_detection_s is not None))
         self.record(tel, detected)
 
     # ---- the end

@@ -144,10 +144,16 @@ class Arrival:
     # belief's entropy is at most this many bits, and the vehicle flies to the belief's
     # maximum (None: off; plume_pilot.mission.belief).
     max_entropy_bits: float | None = None
+    # From the first detection on, the search (tracking, returns, re-entries, the pass and
+    # the flight to the estimate) flies at this altitude, m, instead of search_altitude_m;
+    # the sweep before it stays there (None: never descend). For a source known to be on
+    # the ground: the odour at height h ends some 1.5-2.5 h downwind of it (the plume's
+    # upwind edge rises with distance), so the upwind edge read low lies nearer the source.
+    descend_to_m: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
-        for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits"):
+        for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits", "descend_to_m"):
             if getattr(self, n) is not None:
                 check_positive(n, getattr(self, n))
         if self.upwind_exit_m is not None:
@@ -339,11 +345,10 @@ class Mission:
         check_positive("takeoff_altitude_m", self.takeoff_altitude_m)
         check_positive("search_altitude_m", self.search_altitude_m)
         check_positive("max_mission_time_s", self.max_mission_time_s)
-        for n in ("takeoff_altitude_m", "search_altitude_m"):
-            if getattr(self, n) > self.geofence.max_altitude_m:
+        for n in ("takeoff_altitude_m", "search_altitude_m", "arrival.descend_to_m"):
+            if (v := self.altitude_of(n)) is not None and v > self.geofence.max_altitude_m:
                 raise ValueError(
-                    f"{n}: {getattr(self, n)} m is above geofence.max_altitude_m "
-                    f"({self.geofence.max_altitude_m} m)"
+                    f"{n}: {v} m is above geofence.max_altitude_m ({self.geofence.max_altitude_m} m)"
                 )
         if self.transit is not None and self.geofence.center_ned_m is not None:
             c = self.geofence.center_ned_m
@@ -353,6 +358,18 @@ class Mission:
                     f"transit: waypoint is {d:.1f} m from the geofence centre, outside "
                     f"radius_m - margin_m ({self.geofence.inner_radius_m} m)"
                 )
+
+    def altitude_of(self, name: str) -> float | None:
+        """An altitude key's value by its dotted name (``arrival.descend_to_m``)."""
+        obj: object = self
+        for part in name.split("."):
+            obj = getattr(obj, part)
+        return obj
+
+    def tracking_altitude_m(self, plume_found: bool) -> float:
+        """The search's altitude: ``arrival.descend_to_m`` once the plume was found, if set."""
+        d = self.arrival.descend_to_m
+        return d if plume_found and d is not None else self.search_altitude_m
 
 
 def load_mission(path: str | Path) -> Mission:
