@@ -69,6 +69,7 @@ arrival:                         # the pilot cannot know the source: no odour li
   near_hold_s: null              # with near_level: ... only this long after the newest such reading (null: for good)
   confirm_level: null            # a re-entry confirms the edge only if it met a reading >= this (null: any)
   max_entropy_bits: null         # infotaxis only: also arrive once the belief's entropy is <= this (bits), at its maximum
+  descend_to_m: null             # from the first detection on, fly the search at this altitude, m (null: stay at search_altitude_m)
 search:                          # before the first detection
   sweep: null                    # null: hover until odour | {width_m, leg_upwind_m, speed_m_s}: zigzag across
                                  # the wind, width_m wide, each leg leg_upwind_m further upwind

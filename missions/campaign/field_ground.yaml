@@ -1,0 +1,24 @@
+# plume-pilot campaign missions/campaign/field_ground.yaml: a source on the ground. The
+# ground-source field mission (missions/field_ground.yaml: missions/field.yaml plus
+# arrival.descend_to_m 0.5) in the ground-source field world (missions/sitl/field_ground.yaml:
+# reflecting ground, the surface layer's vertical spread), from the field campaign's starts
+# (20 or 40 m downwind, 10 m off the axis), TI 0.15 and 0.30, meandering 0 or 0.2 m/s, PX4:
+# 2 x 2 x 2 = 8 cells; flight i flies cell i mod 8 on world seed seed + i.
+# Only the full loop is flown (no ideal vehicle, no SITL baseline) to keep it small;
+# missions/campaign/field.yaml's baseline columns are the reference for flying upwind.
+name: field_ground
+description: A source on the ground, the vehicle descending to 0.5 m once it has found the plume.
+mission: ../field_ground.yaml
+scenario: ../sitl/field_ground.yaml
+grid:
+  start_distance_m: [20, 40]
+  turbulence_intensity: [0.15, 0.30]
+  meander_amplitude_m_s: [0.0, 0.2]
+  autopilot: [px4]
+  start_crosswind_m: [10]
+flights: 16
+seed: 9600
+sitl: {mode: auto, speed: 10}
+ideal: false
+sitl_baseline: false
+mission_knows_sensor_lag: true
