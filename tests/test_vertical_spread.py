@@ -145,3 +145,19 @@ def test_descend_to_m_is_validated():
     m = mission_from_dict({**BASE, "arrival": {**BASE["arrival"], "descend_to_m": 0.7}}, "m.yaml")
     assert m.tracking_altitude_m(False) == m.search_altitude_m and m.tracking_altitude_m(True) == 0.7
     assert math.isclose(mission_from_dict(dict(BASE), "m").tracking_altitude_m(True), 2.0)
+
+
+def test_the_ground_source_campaign_flies_a_ground_source_low():
+    from plume_common import resources
+    from plume_pilot.campaign import load_campaign
+
+    c = load_campaign(resources.resolve("missions/campaign/field_ground.yaml"))
+    assert c.mission_path.exists() and c.scenario_path.exists() and len(c.flights()) == c.n_flights
+    for f in c.flights()[:8]:
+        p = f.scenario.world.plume
+        assert (p.source_height_m, p.ground_reflection, p.vertical_spread) == (0.0, True, "surface_layer")
+        assert f.scenario.source_ned_m[2] == 0.0
+        assert f.mission.arrival.descend_to_m == 0.5 < f.mission.search_altitude_m
+    # The field mission itself does not descend.
+    field = load_campaign(resources.resolve("missions/campaign/field.yaml"))
+    assert field.mission.arrival.descend_to_m is None
