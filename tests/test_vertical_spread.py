@@ -161,3 +161,25 @@ def test_the_ground_source_campaign_flies_a_ground_source_low():
     # The field mission itself does not descend.
     field = load_campaign(resources.resolve("missions/campaign/field.yaml"))
     assert field.mission.arrival.descend_to_m is None
+
+
+def test_the_experiment_runner_takes_the_surface_layer_spread(tmp_path):
+    # Its kernels take A_z from the puff field (plume_pilot.experiment.fused), so it is not refused.
+    from plume_pilot.experiment.env import make_plume
+    from plume_pilot.experiment.spec import load_spec
+    from sim.config import WorldConfig
+
+    p = tmp_path / "e.yaml"
+    p.write_text(
+        "name: e\nfixed:\n  plume.vertical_spread: surface_layer\nn_fields: 1\nfliers_per_field: 1\n"
+    )
+    load_spec(p)
+    world = WorldConfig(plume=PlumeParams(vertical_spread="surface_layer"))
+    _, puffs = make_plume(world, [np.random.SeedSequence(1)], 10.0, 0.06)
+    ti, u = world.wind.turbulence_intensity, world.wind.mean_speed_m_s
+    assert puffs.a_z == pytest.approx(vertical.SIGMA_W_PER_SIGMA_U * ti * u)
+    bad = tmp_path / "b.yaml"
+    bad.write_text("name: e\nfixed:\n  plume.vertical_spread: taylor\nn_fields: 1\nfliers_per_field: 1\n")
+    with pytest.raises(ValueError) as e:
+        load_spec(bad)
+    assert "plume.vertical_spread" in str(e.value) and str(bad) in str(e.value)
