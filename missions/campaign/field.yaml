@@ -21,7 +21,10 @@ grid:
   # vehicle_model: [multicopter, ideal_lag]
   # wind_source: [estimate, anemometer]
   # odour_sensor: [pid, mox]
-  # source_height: [flight, ground]   # a ground source leaves no odour at 2 m in this plume model
+  # source_height: [flight, ground]   # not with this world's (the paper's) vertical spread, which
+  #   leaves no odour at 2 m from a ground source, nor with one mission for both heights: a
+  #   ground source is flown by missions/campaign/field_ground.yaml (surface-layer spread,
+  #   the mission descending to 0.5 m), which fails over a source at flight altitude
 flights: 216
 seed: 9000
 sitl: {mode: auto, speed: 10}

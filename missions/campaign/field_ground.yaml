@@ -5,7 +5,9 @@
 # (20 or 40 m downwind, 10 m off the axis), TI 0.15 and 0.30, meandering 0 or 0.2 m/s, PX4:
 # 2 x 2 x 2 = 8 cells; flight i flies cell i mod 8 on world seed seed + i.
 # Only the full loop is flown (no ideal vehicle, no SITL baseline) to keep it small;
-# missions/campaign/field.yaml's baseline columns are the reference for flying upwind.
+# Training seeds 5500-5531 (32 flights): 28 correct / 0 false / 4 missed / 0 none, success
+# within 2 m 0.88 [0.72, 0.95], final distance median 0.6 m; sim/sitl/README.md, "A source
+# on the ground", has the straight-upwind and no-descent comparisons. Not flown held out.
 name: field_ground
 description: A source on the ground, the vehicle descending to 0.5 m once it has found the plume.
 mission: ../field_ground.yaml
