@@ -193,7 +193,7 @@ def test_a_campaign_with_a_bad_factor_exits_2(tmp_path, capsys):
 
 def test_the_paper_runs_recorded_configuration_is_unchanged_while_the_new_keys_are_off():
     from plume_pilot.detector import DetectorParams
-    from plume_pilot.experiment.spec import _jsonable
+    from plume_pilot.running.files import jsonable as _jsonable
 
     assert "ground_reflection" not in _jsonable(PlumeParams())
     assert _jsonable(PlumeParams(ground_reflection=True))["ground_reflection"] is True

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from plume_common.errors import ParameterError
-from plume_pilot.experiment.spec import _jsonable
+from plume_pilot.running.files import jsonable as _jsonable
 from sim import vertical
 from sim.plume import PlumeParams, PuffField, puff_sigmas, spread_coefficients
 from sim.wind import WindField, WindParams
