@@ -199,6 +199,8 @@ def section(where: dict[str, Path], out: Path) -> tuple[list[str], list[str]]:
     if not outputs:
         return [], []
     records, same = compare(outputs)
+    if not records:  # no started flier beside an upwind twin: nothing to compare, no figure
+        return [], []
     figure(records, out / "strategies.png")
     lines = [
         "",
