@@ -25,6 +25,10 @@ from plume_pilot.vehicle.mavlink.link import Link, Receiver
 from plume_pilot.vehicle.mavlink.lockstep import Inbox
 from plume_pilot.vehicle.mavlink.stream import SetpointStream, stream_stats
 
+# Lockstep connect: vehicle seconds to wait for a stream that flows by default before asking
+# for it (ArduCopter sends nothing on a port whose SRx_ rates are 0).
+LOCKSTEP_STREAM_WAIT_S = 1.25
+
 
 class MavlinkVehicle(Vehicle):
     """A PX4 or ArduPilot vehicle over MAVLink (pymavlink).
@@ -232,10 +236,24 @@ class MavlinkVehicle(Vehicle):
                 if st.hb_mono is None and resend and host.monotonic() - last_hb > 0.5:
                     last_hb = host.monotonic()
                     self._send_heartbeat()
+            # In lockstep the SITL runs as fast as we echo: bound the wait for streams that
+            # flow by default in vehicle time too (a fast SITL outran 5 s of wall time), ask
+            # for what is missing, then wait as long again for it to arrive.
             w1 = host.monotonic()
             ready = lambda: self.clock.t_s is not None and st.pos is not None and self._echoed  # noqa: E731
-            while not ready() and host.monotonic() - w1 < min(timeout_s, 5.0):
-                self._apply_next(0.05)
+            for attempt in range(2):
+                t0_s = self.clock.t_s
+                while not ready() and host.monotonic() - w1 < min(timeout_s, 5.0):
+                    t_s = self.clock.t_s
+                    if self._echoed and t_s is not None:
+                        t0_s = t_s if t0_s is None else t0_s
+                        if t_s - t0_s >= LOCKSTEP_STREAM_WAIT_S:
+                            break
+                    self._apply_next(0.05)
+                if ready():
+                    break
+                if attempt == 0:
+                    self.commander.request_missing_streams()
             self.commander.request_missing_streams()
         self.commander.request_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
 
