@@ -144,10 +144,20 @@ class Arrival:
     # belief's entropy is at most this many bits, and the vehicle flies to the belief's
     # maximum (None: off; plume_pilot.mission.belief).
     max_entropy_bits: float | None = None
+    # Arrival is also declared once, with the near-source rules engaged, the detections'
+    # upwind edge has moved no more than dwell_m upwind for dwell_s while readings >=
+    # dwell_level (None: confirm_level, else odour_level) keep coming (the newest within
+    # lost_s), whatever the exits were (None: off). Near the source the vehicle can
+    # circle it for minutes among strong readings with exits that never confirm: lost
+    # exits, or confirmations cancelled by the edge creeping upwind by confirm_m.
+    dwell_s: float | None = None
+    dwell_m: float = 1.0
+    dwell_level: float | None = None
 
     def __post_init__(self) -> None:
         check_positive("odour_level", self.odour_level)
-        for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits"):
+        check_positive("dwell_m", self.dwell_m)
+        for n in ("near_level", "near_hold_s", "confirm_level", "max_entropy_bits", "dwell_s", "dwell_level"):
             if getattr(self, n) is not None:
                 check_positive(n, getattr(self, n))
         if self.upwind_exit_m is not None:

@@ -194,6 +194,7 @@ class ArrivalRule:
         self.cfg = cfg
         self._estimator = estimator
         self._reason: str | None = None  # why another rule declared arrival
+        self._dwell_reason: str | None = None  # why the dwell declared it
         self.frame = WindFrame(cfg.wind_average_s)
         self.edge = UpwindEdge(cfg, self.frame)
         self.phase = ArrivalPhase.TRACK
@@ -215,6 +216,11 @@ class ArrivalRule:
         # How far upwind of the newest detection the vehicle has been since it (m).
         self.upwind_since_detection_m = 0.0
         self._t_strong_s: float | None = None  # the newest reading >= near_level
+        # The dwell: where along the wind the edge was when it last moved dwell_m upwind
+        # (or the dwell began), since when, and the newest reading >= the dwell's level.
+        self._dwell_along_m: float | None = None
+        self._t_dwell_s = 0.0
+        self._t_dwell_strong_s: float | None = None
 
     def engaged(self, t_s: float) -> bool:
         """Whether the near-source rules (leash, upwind exit, lost) are in force at ``t_s``:
@@ -252,8 +258,32 @@ class ArrivalRule:
         self._t_last_s = t_s
         if self.cfg.near_level is not None and reading >= self.cfg.near_level:
             self._t_strong_s = t_s
+        if reading >= self._dwell_level:
+            self._t_dwell_strong_s = t_s
         self.upwind_since_detection_m = 0.0
         self.edge.add(ne_m, reading)
+
+    @property
+    def _dwell_level(self) -> float:
+        c = self.cfg
+        if c.dwell_level is not None:
+            return c.dwell_level
+        return c.confirm_level if c.confirm_level is not None else c.odour_level
+
+    def _dwelt(self, t_s: float) -> bool:
+        """Whether the dwell has run out (``dwell_s``): engaged, the edge not moved more than
+        ``dwell_m`` upwind for that long, and a reading >= the dwell's level within lost_s."""
+        c = self.cfg
+        edge = self.edge.edge()
+        if c.dwell_s is None or edge is None or not self.engaged(t_s):
+            self._dwell_along_m = None
+            return False
+        along = self.frame.along_m(edge[:2])
+        if self._dwell_along_m is None or along < self._dwell_along_m - c.dwell_m:
+            self._dwell_along_m, self._t_dwell_s = along, t_s
+            return False
+        strong = self._t_dwell_strong_s is not None and t_s - self._t_dwell_strong_s <= c.lost_s
+        return strong and t_s - self._t_dwell_s >= c.dwell_s
 
     def _estimate(self) -> SourceEstimate | None:
         if self._estimator is not None:
@@ -308,14 +338,7 @@ class ArrivalRule:
             and self.edge.strongest >= c.odour_level
             and edge is not None
         ):
-            self.declared = self._estimate()
-            self._target = (self.declared.north_m, self.declared.east_m)
-            if c.confirm_pass_m is not None and self.frame.downwind is not None:
-                # Through the estimate, then on upwind of it.
-                self._pass_legs = [self._pass_end()]
-                self._set(ArrivalPhase.PASS, t_s)
-                return
-            self._set(ArrivalPhase.GOTO, t_s)
+            self._declare_edge(t_s)
             return
         u = self.frame.downwind or (0.0, 0.0)
         # Back downwind of the edge, on the edge's crosswind line: the plume lies downwind
@@ -323,6 +346,17 @@ class ArrivalRule:
         back = c.return_m * (1 + self._misses)
         self._target = (edge[0] + back * u[0], edge[1] + back * u[1])
         self._set(ArrivalPhase.RETURN, t_s)
+
+    def _declare_edge(self, t_s: float) -> None:
+        """Arrival at the edge's estimate: the confirming pass (if configured), else fly there."""
+        self.declared = self._estimate()
+        self._target = (self.declared.north_m, self.declared.east_m)
+        if self.cfg.confirm_pass_m is not None and self.frame.downwind is not None:
+            # Through the estimate, then on upwind of it.
+            self._pass_legs = [self._pass_end()]
+            self._set(ArrivalPhase.PASS, t_s)
+            return
+        self._set(ArrivalPhase.GOTO, t_s)
 
     def _pass_late(self, t_s: float, pos_ne_m: Vec2) -> bool:
         """Whether the flight back to the estimate (with a margin) would end after
@@ -365,6 +399,13 @@ class ArrivalRule:
             return (vn, ve)
         if u is None or self.edge.last_ne_m is None:
             return nav_vel_ne_m_s
+        if self._dwelt(t_s):
+            self._dwell_reason = (
+                f"the upwind edge moved no more than {c.dwell_m:g} m upwind in {c.dwell_s:g}s "
+                f"of readings >= {self._dwell_level:g}"
+            )
+            self._declare_edge(t_s)
+            return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
         if self.phase is ArrivalPhase.TRACK and not self.engaged(t_s):
             self.leashed = False
             return nav_vel_ne_m_s
@@ -407,6 +448,9 @@ class ArrivalRule:
         if self._reason is not None:
             where = f"N {e.north_m:.1f} E {e.east_m:.1f} +- {e.uncertainty_m:.1f} m"
             return f"{self._reason}; source estimate {where}"
+        if self._dwell_reason is not None:
+            where = f"N {e.north_m:.1f} E {e.east_m:.1f} +- {e.uncertainty_m:.1f} m"
+            return f"{self._dwell_reason} ({self.n_reentries} re-entries); source estimate {where}"
         return (
             f"re-entered the plume {self.n_reentries}x and left it upwind without its upwind edge "
             f"moving ({self.confirmations} confirmations); source estimate N {e.north_m:.1f} "
