@@ -68,6 +68,9 @@ arrival:                         # the pilot cannot know the source: no odour li
   near_level: null               # leash, upwind exit and lost engage once a reading >= this (null: at once)
   near_hold_s: null              # with near_level: ... only this long after the newest such reading (null: for good)
   confirm_level: null            # a re-entry confirms the edge only if it met a reading >= this (null: any)
+  dwell_s: null                  # also arrive once the edge moved <= dwell_m upwind this long, engaged (null: off)
+  dwell_m: 1.0                   # ... with readings >= dwell_level (null: confirm_level, else odour_level)
+  dwell_level: null              # ... the newest within lost_s
   max_entropy_bits: null         # infotaxis only: also arrive once the belief's entropy is <= this (bits), at its maximum
 search:                          # before the first detection
   sweep: null                    # null: hover until odour | {width_m, leg_upwind_m, speed_m_s}: zigzag across

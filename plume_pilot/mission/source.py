@@ -274,8 +274,10 @@ class ArrivalRule:
         """Whether the dwell has run out (``dwell_s``): engaged, the edge not moved more than
         ``dwell_m`` upwind for that long, and a reading >= the dwell's level within lost_s."""
         c = self.cfg
+        if c.dwell_s is None:
+            return False
         edge = self.edge.edge()
-        if c.dwell_s is None or edge is None or not self.engaged(t_s):
+        if edge is None or not self.engaged(t_s):
             self._dwell_along_m = None
             return False
         along = self.frame.along_m(edge[:2])
