@@ -24,6 +24,9 @@
 #   parameters, sim/sitl/CONTRACT.md "Wind estimate"; neither autopilot flags convergence,
 #   README "Wind as a real vehicle knows it"). Navigating at once, an ArduPilot start flew
 #   its first sweep leg downwind on the first, noisy estimate (training seed 5305).
+# - arrival.dwell_s: arrival also once the upwind edge has stayed put (within 2 m) for 90 s
+#   among readings >= 500: near the source the vehicle circled it for minutes with exits
+#   that never confirmed (training seeds 5302, 5312; see the arrival section).
 # No sensor threshold: the campaign fills in the SITL world's (plume.threshold).
 name: field
 takeoff_altitude_m: 2.0
@@ -51,6 +54,21 @@ arrival:
   edge_offset_m: 0.8
   confirm_pass_m: 2.7
   goto_tolerance_m: 0.2
+  # Also arrive once the upwind edge has moved <= 2 m upwind for 90 s while readings >= 500
+  # keep coming (the newest within lost_s). The max-time misses circle the source for
+  # minutes among readings of 1,670-16,000 with lost exits, which never confirm, and
+  # confirmations cancelled by the edge creeping upwind. 500 is above every false
+  # arrival's strongest reading on the training seeds (71-470, TI 0.05, 5-16 m out): with
+  # the dwell's level at confirm_level (40) the replay on seeds 5300-5334 and 5600-5623 added
+  # false arrivals at every dwell_s tried (45-90 s). Chosen by replaying the rule on the
+  # logged tracks of training seeds 5300-5334 (both runs below) and 5600-5623
+  # (docs/arrival_replay.py; a replay is exact up to the first point where the variant
+  # flies differently): dwell_s 45/60/90 x dwell_m 1/2 x dwell_level 40/500/2000, all 94
+  # tracks, correct/false/missed/none base 73/11/10/0; 90/2/500 78/11/5/0, 60/1/2000
+  # 78/11/5/0, 90/1/500 77/11/6/0, 60/2/500 77/14/3/0, 45/1/None 69/23/2/0.
+  dwell_s: 90.0
+  dwell_m: 2.0
+  dwell_level: 500.0
 search:
   sweep: {width_m: 30.0, leg_upwind_m: 2.0, speed_m_s: 1.0}
 # The plume-lost sweep turns back downwind 4 m upwind of the most upwind detection, and back
@@ -76,4 +94,11 @@ end_action: land
 # replayed on seed 5312's track, the count it kept was reset at the next exit anyway, by the
 # edge moving). The max-time misses there circle the source for minutes with mostly "lost"
 # exits (no odour for lost_s), which never confirm: that, not a level, is what limits them.
+# arrival.dwell_s 90 (dwell_m 2, dwell_level 500), closed loop on new training seeds
+# 5600-5623 (plume-pilot campaign missions/campaign/field_train.yaml --seed 5600 --flights 24
+# --workers 2, a mission copy; start 20 m, TI 0.05 and 0.15, every other factor):
+#   without: 18/3/3/0, 0.71 [0.51, 0.85], 0.7 / 8.9 m
+#   with:    20/3/1/0, 0.71 [0.51, 0.85], 0.6 / 5.0 m
+# (the replay on the baseline's logs predicted 20/3/1/0). Two misses (5600, 5611) declared;
+# the false arrivals (all TI 0.05) are untouched: the dwell does not act on them.
 failsafes: {wind_settle_s: 47.0}

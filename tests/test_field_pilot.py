@@ -346,7 +346,9 @@ def test_the_field_mission_is_the_demo_mission_plus_the_sweep_and_the_gate():
     demo = load_mission(resources.resolve("missions/demo.yaml"))
     field = load_mission(resources.resolve("missions/field.yaml"))
     assert field.search.sweep is not None and field.arrival.near_level is not None
-    assert dataclasses.replace(field.arrival, near_level=None, confirm_level=None) == demo.arrival
+    plain = dataclasses.replace(field.arrival, near_level=None, confirm_level=None, dwell_s=None)
+    assert dataclasses.replace(plain, dwell_m=demo.arrival.dwell_m, dwell_level=None) == demo.arrival
+    assert demo.arrival.dwell_s is None  # the demo mission declares as it always did
 
 
 # ------------------------------------------------------------------ the field grid keys
