@@ -24,9 +24,9 @@
 #   parameters, sim/sitl/CONTRACT.md "Wind estimate"; neither autopilot flags convergence,
 #   README "Wind as a real vehicle knows it"). Navigating at once, an ArduPilot start flew
 #   its first sweep leg downwind on the first, noisy estimate (training seed 5305).
-# - arrival.dwell_s: arrival also once the upwind edge has stayed put (within 2 m) for 90 s
-#   among readings >= 500: near the source the vehicle circled it for minutes with exits
-#   that never confirmed (training seeds 5302, 5312; see the arrival section).
+# - arrival.dwell_s (off, see the arrival section): arrival also once the upwind edge has
+#   stayed put (within 2 m) for 90 s among readings >= 500: near the source the vehicle
+#   circled it for minutes with exits that never confirmed (training seeds 5302, 5312).
 # No sensor threshold: the campaign fills in the SITL world's (plume.threshold).
 name: field
 takeoff_altitude_m: 2.0
@@ -66,9 +66,14 @@ arrival:
   # flies differently): dwell_s 45/60/90 x dwell_m 1/2 x dwell_level 40/500/2000, all 94
   # tracks, correct/false/missed/none base 73/11/10/0; 90/2/500 78/11/5/0, 60/1/2000
   # 78/11/5/0, 90/1/500 77/11/6/0, 60/2/500 77/14/3/0, 45/1/None 69/23/2/0.
-  dwell_s: 90.0
-  dwell_m: 2.0
-  dwell_level: 500.0
+  # Off: replayed on the held-out flights of missions/campaign/field_sensors.yaml (seeds
+  # 9800-9895, flown without it; PID flights) it declared 6 of the missed flights, 4 of
+  # them with estimates 4.0-8.0 m from the source, and moved 2 correct estimates from
+  # 0.3 / 0.8 m to 1.8 / 2.2 m. To re-choose on training seeds with the estimate's error
+  # as a criterion before it is turned on.
+  # dwell_s: 90.0
+  # dwell_m: 2.0
+  # dwell_level: 500.0
 search:
   sweep: {width_m: 30.0, leg_upwind_m: 2.0, speed_m_s: 1.0}
 # The plume-lost sweep turns back downwind 4 m upwind of the most upwind detection, and back
