@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from plume_pilot.vehicle.base import Autopilot, CommandRejected, LinkLost, Mode
 from plume_pilot.vehicle.mavlink.clock import HostClock, VehicleClock
-from plume_pilot.vehicle.mavlink.decode import COPTER_MODES, PX4_MODES, VehicleState, mavlink
+from plume_pilot.vehicle.mavlink.decode import COPTER_MODES, PX4_MODES, VehicleState, mavlink, missing_streams
 from plume_pilot.vehicle.mavlink.link import Link
 from plume_pilot.vehicle.mavlink.stream import SetpointStream
 
@@ -121,16 +121,8 @@ class Commander:
         raise LinkLost(f"{name}: no acknowledgement, link lost")
 
     def request_missing_streams(self) -> None:
-        wind = "WIND_COV" if self.state.autopilot is Autopilot.PX4 else "WIND"
-        for name, rate_hz in (
-            ("LOCAL_POSITION_NED", 20.0),
-            ("EXTENDED_SYS_STATE", 2.0),
-            ("SYS_STATUS", 2.0),
-            ("GLOBAL_POSITION_INT", 5.0),
-            (wind, 5.0),
-        ):
-            if name not in self.state.seen:
-                self.request_interval(getattr(mavlink, f"MAVLINK_MSG_ID_{name}"), rate_hz)
+        for msg_id, rate_hz in missing_streams(self.state):
+            self.request_interval(msg_id, rate_hz)
 
     def request_interval(self, msg_id: int, rate_hz: float) -> None:
         self._send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / rate_hz, 0, 0, 0, 0, 0)

@@ -138,6 +138,21 @@ class VehicleState:
     last_seq: int | None = None
 
 
+def missing_streams(st: VehicleState, extra: tuple[tuple[str, float], ...] = ()) -> list[tuple[int, float]]:
+    """(message id, rate Hz) of the streams the pilot needs and has not yet received, with
+    ``extra`` ones a backend needs too: what to ask for with SET_MESSAGE_INTERVAL."""
+    wind = "WIND_COV" if st.autopilot is Autopilot.PX4 else "WIND"
+    wanted = (
+        ("LOCAL_POSITION_NED", 20.0),
+        ("EXTENDED_SYS_STATE", 2.0),
+        ("SYS_STATUS", 2.0),
+        ("GLOBAL_POSITION_INT", 5.0),
+        (wind, 5.0),
+        *extra,
+    )
+    return [(getattr(mavlink, f"MAVLINK_MSG_ID_{n}"), hz) for n, hz in wanted if n not in st.seen]
+
+
 def _count_frame(st: VehicleState, msg) -> None:
     seq = msg.get_seq()
     if st.last_seq is not None:

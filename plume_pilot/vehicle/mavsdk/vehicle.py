@@ -178,18 +178,9 @@ class MavsdkVehicle(Vehicle):
         self._connect_abort = reason
 
     def _request_missing_streams(self) -> None:
-        wind = "WIND_COV" if self.state.autopilot is Autopilot.PX4 else "WIND"
-        for name, rate_hz in (
-            ("LOCAL_POSITION_NED", 20.0),
-            ("EXTENDED_SYS_STATE", 2.0),
-            ("SYS_STATUS", 2.0),
-            ("GLOBAL_POSITION_INT", 5.0),
-            (wind, 5.0),
-            ("ATTITUDE", 5.0),  # the heading the offboard setpoints hold
-        ):
-            if name not in self.state.seen:
-                msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
-                self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
+        # ATTITUDE too: the heading the offboard setpoints hold.
+        for msg_id, rate_hz in decode.missing_streams(self.state, extra=(("ATTITUDE", 5.0),)):
+            self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz)
 
     def _command_long(self, command: int, *params: float) -> None:
         """A COMMAND_LONG through MavlinkDirect, its ack not waited for."""
