@@ -321,3 +321,21 @@ def procs_mentioning(text: str) -> list[int]:
         if text in cmd and state != "Z":
             found.append(int(d.name))
     return found
+
+
+def ev(events: list[dict], name: str, **match) -> list[dict]:
+    """The truth's events called ``name`` whose fields equal ``match``."""
+    return [e for e in events if e["event"] == name and all(e.get(k) == v for k, v in match.items())]
+
+
+def assert_resumed_after_link_drop(events: list[dict], rows: list[dict], autopilot: str) -> None:
+    """The scenario's link drop (12-17 s): the autopilot's own failsafe acted during it (PX4
+    Hold after COM_OF_LOSS_T, then offboard taken back; ArduPilot's GUIDED timeout), and the
+    pilot searched again afterwards (trajectory rows after 20 s)."""
+    if autopilot == "px4":
+        assert ev(events, "offboard_loss_failsafe")
+        back = [e for e in ev(events, "mode_change", to="OFFBOARD", cause="command") if e["t_s"] > 17.0]
+        assert back, "did not resume offboard after the link came back"
+    else:
+        assert ev(events, "guided_timeout")
+    assert [r for r in rows if float(r["t_s"]) > 20.0 and r["phase"] == "SEARCH"]

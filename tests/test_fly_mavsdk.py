@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from sitl_util import assert_resumed_after_link_drop, ev
 
 from plume_common import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
@@ -66,10 +67,6 @@ def sitl(tmp: Path, sp: Path, autopilot: str, seed: int, duration_s: float) -> S
         log=tmp / "sitl.log",
         duration_s=duration_s,
     )
-
-
-def ev(events, name, **match):
-    return [e for e in events if e["event"] == name and all(e.get(k) == v for k, v in match.items())]
 
 
 # ---------------------------------------------------------------------- pure parts
@@ -227,12 +224,6 @@ def test_link_drop_and_restore_through_mavsdk(tmp_path, autopilot):
     states, events, final = read_truth(tmp_path / "truth.jsonl")
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert "link_lost" in summary["failsafes"]
-    if autopilot == "px4":
-        assert ev(events, "offboard_loss_failsafe")
-        back = [e for e in ev(events, "mode_change", to="OFFBOARD", cause="command") if e["t_s"] > 17.0]
-        assert back, "did not resume offboard after the link came back"
-    else:
-        assert ev(events, "guided_timeout")
     rows = list(csv.DictReader(open(tmp_path / "log" / "trajectory.csv")))
-    assert [r for r in rows if float(r["t_s"]) > 20.0 and r["phase"] == "SEARCH"]
+    assert_resumed_after_link_drop(events, rows, autopilot)
     assert summary["outcome"] in ("max_time", "arrived", "plume_lost") and final["landed"]

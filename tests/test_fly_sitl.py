@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 from pymavlink import mavutil
+from sitl_util import assert_resumed_after_link_drop, ev
 
 from plume_common import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
@@ -100,10 +101,6 @@ def fly(
     report = fly_against_sitl(load_mission(mp), sitl, log_dir=tmp, runner=runner)
     assert report.final is not None, sitl.log_path.read_text()
     return _Result(report), report.truth_states, report.truth_events, report.final
-
-
-def ev(events, name, **match):
-    return [e for e in events if e["event"] == name and all(e.get(k) == v for k, v in match.items())]
 
 
 def csv_rows(tmp: Path) -> list[dict]:
@@ -214,16 +211,7 @@ def test_link_drop_and_restore(sitl_factory, tmp_path, autopilot):
     )
     s = res.summary
     assert "link_lost" in s["failsafes"]
-    # The autopilot's own failsafe acted during the drop...
-    if autopilot == "px4":
-        assert ev(events, "offboard_loss_failsafe")
-        back = [e for e in ev(events, "mode_change", to="OFFBOARD", cause="command") if e["t_s"] > 17.0]
-        assert back, "did not resume offboard after the link came back"
-    else:
-        assert ev(events, "guided_timeout")
-    # ...and the pilot resumed: setpoints again after the drop.
-    rows = [r for r in csv_rows(tmp_path) if float(r["t_s"]) > 20.0 and r["phase"] == "SEARCH"]
-    assert rows
+    assert_resumed_after_link_drop(events, csv_rows(tmp_path), autopilot)
     assert s["outcome"] in ("max_time", "arrived", "plume_lost")
     assert final["landed"]
 
