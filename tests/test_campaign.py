@@ -277,6 +277,7 @@ def test_short_campaign_end_to_end_both_flavours(tmp_path, capsys):
         assert r["outcome"] and r["arrival"] in ("correct", "false", "missed", "none")
         assert float(r["closest_approach_m"]) >= 0 and float(r["final_distance_m"]) >= 0
         assert float(r["sim_s"]) > 20.0  # it flew
+        assert r["lockstep_idle_steps"] == "0"  # the counter of lockstep only: none here
         assert float(r["setpoint_mean_hz"]) > 10.0
         assert r["ideal_outcome"] and r["upwind_outcome"] and r["error"] == ""
         assert {"success_0.5", "success_2", "ideal_success_2", "upwind_success_2"} <= set(r)
@@ -289,6 +290,7 @@ def test_short_campaign_end_to_end_both_flavours(tmp_path, capsys):
     for key in ("full_minus_ideal", "full_minus_upwind"):
         assert set(s[key]) == {"0.5", "1", "2"} and all(d["flights"] == 2 for d in s[key].values())
     assert "full loop - ideal" in (out / "summary.md").read_text()
+    assert s["lockstep_idle_flights"] == 0
     assert [g["value"] for g in s["by"]["autopilot"]] == ["px4", "ardupilot"]
     for name in ("summary.md", "outcome_map.png", "errors.png"):
         assert (out / name).stat().st_size > 0

@@ -247,6 +247,7 @@ def test_campaign_anemometer_flight_serves_and_reads_the_anemometer(tmp_path, ca
     assert main(["campaign", str(p), "--out", str(out), "--flights", "1", "--sitl-mode", "lockstep"]) == 0
     rows = list(csv.DictReader((out / "flights.csv").open()))
     assert len(rows) == 1 and rows[0]["error"] == "" and float(rows[0]["sim_s"]) > 20.0
+    assert rows[0]["lockstep_idle_steps"] == "0"  # the SITL never ran on without the pilot
     d = out / "flights" / "f0000"
     s = json.loads((d / "summary.json").read_text())
     assert s["wind_source"]["source"].startswith("udp:127.0.0.1:") and s["wind_source"]["readings"] > 100

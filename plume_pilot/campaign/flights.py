@@ -44,6 +44,8 @@ from sim.sitl.world import World
 _IDEAL_TRUTH_HZ = 4.0
 # Extra sim time an orphaned SITL runs before it stops by itself (--duration backstop), s.
 _BACKSTOP_MARGIN_S = 120.0
+# Wall seconds a lockstep SITL waits for a stalled pilot before running on without it.
+LOCKSTEP_IDLE_S = 30.0
 
 # The SITL child dies with its worker (Linux PR_SET_PDEATHSIG), then runs the SITL's
 # command line exactly as SitlProcess's default front end would. A worker stopped while it
@@ -180,6 +182,9 @@ def fly_full_loop(
     }
     if sitl_mode == "lockstep":
         kwargs["lockstep"] = True
+        # A loaded machine can stall the pilot for more than the SITL's default 1 s; running on
+        # without it would make the flight depend on the load instead of the seed.
+        kwargs["idle_s"] = LOCKSTEP_IDLE_S
     vehicle, port = _pilot_vehicle(flight.pilot_backend, sitl_mode, out)
     if flight.scenario.sensors.wind_source == "anemometer":
         # As `plume-pilot fly --wind udp:...` against `plume-pilot sitl --anemometer udp:...`:
@@ -215,6 +220,8 @@ def fly_full_loop(
             "wall_s": wall_s,
             "sim_s": final["t_s"] if final else math.nan,
             "sitl_returncode": sitl.returncode,
+            # Steps the SITL ran without the pilot's echo: 0 for a flight that is its seed's alone.
+            "lockstep_idle_steps": (final or {}).get("link", {}).get("lockstep_idle", -1),
             "error": error or "",
             "setpoint_mean_hz": stream.get("mean_rate_hz", math.nan),
             "setpoint_min_1s_hz": stream.get("min_rate_1s_hz", math.nan),

@@ -112,6 +112,10 @@ def summarise(
         "kinds": blocks,
         "failsafes": dict(Counter(fs for f in fulls for fs in f["failsafes"])),
         "errors": sum(1 for f in fulls if f["error"]),
+        # SITL flights that ran on without the pilot somewhere (lockstep): not their seed's alone.
+        "lockstep_idle_flights": sum(
+            1 for r in records for k in ("full", "upwind_sitl") if k in r and _idled(r[k])
+        ),
         "setpoint_rate_hz": _setpoint_rates(fulls),
         "wall_s_per_flight": {**_stats(walls), "mean": float(np.mean(walls)) if walls else None},
         # Wall time of every flight (full loop, ideal, baseline), whichever invocation flew it;
@@ -125,6 +129,11 @@ def summarise(
         if len(values) >= 2:
             out["by"][key] = [_by_value(records, key, v, ks, radii, ar) for v in values]
     return out
+
+
+def _idled(flight: dict) -> bool:
+    steps = flight.get("lockstep_idle_steps", 0)  # absent in runs written before the column
+    return isinstance(steps, (int, float)) and steps > 0
 
 
 def _by_value(
@@ -284,7 +293,8 @@ def markdown(summary: dict, campaign: Campaign, records: list[dict] | None = Non
     sp = summary["setpoint_rate_hz"]
     lines += [
         "",
-        f"Failsafes (full loop): {fs}. Flights without a connection: {summary['errors']}.",
+        f"Failsafes (full loop): {fs}. Flights without a connection: {summary['errors']}. "
+        f"SITL flights run partly without the pilot (lockstep idle): {summary['lockstep_idle_flights']}.",
         f"Setpoint rate (vehicle time): mean {_f(sp['mean']['median'], '.1f')} Hz median over flights, "
         f"worst 1-s window median {_f(sp['min_1s']['median'], '.0f')}; flights with a 1-s window below "
         f"10 Hz: {sp['flights_with_1s_windows_below_10hz']}.",

@@ -44,6 +44,7 @@ _FULL_EXTRA = (
     "setpoint_max_gap_s",
     "wall_s",
     "sim_s",
+    "lockstep_idle_steps",
     "error",
 )
 # "upwind_sitl": the straight-upwind baseline through the full loop (``sitl_baseline``).

@@ -41,6 +41,7 @@ class SitlProcess:
         url: str | None = None,
         lockstep: bool = False,
         lead_ms: int | None = None,
+        idle_s: float | None = None,
         port_file: str | Path | None = None,
         speed: float = 10.0,
         autopilot: str = "px4",
@@ -68,6 +69,8 @@ class SitlProcess:
         ]
         if lead_ms is not None:
             self.cmd += ["--lockstep-lead-ms", str(int(lead_ms))]
+        if idle_s is not None:
+            self.cmd += ["--lockstep-idle-s", repr(float(idle_s))]
         self.port_file = Path(port_file).resolve() if port_file is not None else None
         if self.port_file is not None:
             self.cmd += ["--port-file", str(self.port_file)]
