@@ -7,7 +7,7 @@ Formats (ASCII / UTF-8 JSON, one reading per line or datagram):
 * serial: ``<value>`` or ``<sensor_time_s> <value>`` (space, tab or comma between), each
   line ending in ``\\n`` (``\\r\\n`` is fine). Blank lines are ignored.
 * udp: one JSON object per datagram, ``{"value": 1.23}`` with optional ``"t_s"`` (the
-  sensor's own clock, s); other keys are ignored.
+  sensor's own clock, s) and ``"next_t_s"`` (below); other keys are ignored.
 
 The value is in the sensor's units (what ``sensor.threshold`` is compared with); it must be
 a finite number. Each reading is stamped on arrival with *vehicle* time (the clock the
@@ -18,11 +18,24 @@ jump back of more than :data:`REORDER_WINDOW_S` is a sensor restart and is accep
 A malformed line or datagram never counts as a reading: it is counted in :meth:`stats`
 and warned about once. Readings that arrived before :meth:`OdourSource.start` (before the
 vehicle's clock was known) are discarded.
+
+Lockstep (``start(..., lockstep=True)``, against ``plume-pilot sitl --lockstep`` only): a
+datagram with ``"next_t_s"`` is *sim-clocked* (the bundled SITL's companion port): its
+``t_s`` is on the vehicle's clock and ``next_t_s`` is when the sensor's next reading is due
+(``null``: none follows). Such a reading is stamped with its own ``t_s``, not on arrival, and
+kept if it arrived before start (its stamp needs no clock); :meth:`OdourSource.at` gives the
+newest stamped at or before a vehicle time, and :meth:`OdourSource.wait_due` waits (on the
+reader's condition, wall ``timeout_s``) until every reading due by then has arrived. The
+simulator sends a reading before the MAVLink of the same step, so one that is due has been
+sent: the flight then depends on the seed alone, not on when the datagrams were read. A due
+reading that does not come within the timeout is counted (``late``) and not waited for again.
+Free-running, and for a sensor without ``next_t_s``, nothing changes.
 """
 
 from __future__ import annotations
 
 import abc
+import math
 import socket
 import sys
 import threading
@@ -40,6 +53,7 @@ from plume_pilot.sensors.readings import (
     _json_number,
     _number,
     datagram_fields,
+    datagram_reading,
     line_fields,
 )
 from plume_pilot.sensors.wind import parse_wind_datagram, parse_wind_line
@@ -70,7 +84,7 @@ def parse_line(raw: bytes) -> Reading | None:
 def parse_datagram(raw: bytes) -> Reading:
     """One UDP datagram -> a reading: ``{"value": <number>, "t_s": <number, optional>}``."""
     obj, t = datagram_fields(raw, ("value",))
-    return Reading(_json_number(obj, "value"), t)
+    return datagram_reading(obj, _json_number(obj, "value"), t)
 
 
 def _stderr_warning(text: str) -> None:
@@ -101,6 +115,10 @@ class OdourSource(abc.ABC):
         self._reordered = 0
         self._discarded_at_start = 0
         self._warned: set[str] = set()
+        self._lockstep = False  # sim-clocked readings are ordered by their own stamps
+        self._due_s: float | None = None  # the newest sim-clocked reading's next_t_s
+        self._late = 0  # due readings that did not come within wait_due's timeout
+        self._late_due_s: float | None = None  # the due time last given up on
 
     # ---- the medium (subclasses)
     @abc.abstractmethod
@@ -110,17 +128,20 @@ class OdourSource(abc.ABC):
 
     @abc.abstractmethod
     def _flush(self) -> int:
-        """Drop input pending before start; how much (datagrams, bytes)."""
+        """Drop input pending before start; how much (datagrams, bytes). In lockstep a
+        sim-clocked reading pending is taken instead (:meth:`_take`), not dropped."""
 
     @abc.abstractmethod
     def _close_medium(self) -> None: ...
 
     # ---- lifecycle
-    def start(self, vehicle_time_s: Callable[[], float]) -> None:
-        """Start reading; each reading is stamped with ``vehicle_time_s()`` on arrival."""
+    def start(self, vehicle_time_s: Callable[[], float], *, lockstep: bool = False) -> None:
+        """Start reading; each reading is stamped with ``vehicle_time_s()`` on arrival (in
+        ``lockstep`` a sim-clocked one with its own time: see the module's docstring)."""
         if self._thread is not None:
             return
         self._clock = vehicle_time_s
+        self._lockstep = bool(lockstep)
         self._discarded_at_start = self._flush()
         self._thread = threading.Thread(target=self._run, name=f"{self.what} {self.name}", daemon=True)
         self._thread.start()
@@ -157,15 +178,23 @@ class OdourSource(abc.ABC):
             )
             return
         assert self._clock is not None  # start() set it before the reader thread began
-        t_vehicle = self._clock()
+        sim = self._lockstep and item.next_t_s is not None and item.sensor_t_s is not None
+        t_vehicle = item.sensor_t_s if sim and item.sensor_t_s is not None else self._clock()
         with self._cond:
             prev = self._last_sensor_t
             if item.sensor_t_s is not None and prev is not None:
                 if prev - REORDER_WINDOW_S < item.sensor_t_s <= prev:
                     self._reordered += 1
                     return
+                if sim and item.sensor_t_s <= prev:
+                    # A restart: the stamps kept are on a clock that no longer runs.
+                    self._hist = deque(
+                        ((t, c) for t, c in self._hist if t <= item.sensor_t_s), maxlen=HISTORY_LEN
+                    )
             if item.sensor_t_s is not None:
                 self._last_sensor_t = item.sensor_t_s
+            if sim:
+                self._due_s = item.next_t_s
             self._hist.append((t_vehicle, item.value))
             self._readings += 1
             self._cond.notify_all()
@@ -183,15 +212,53 @@ class OdourSource(abc.ABC):
         with self._cond:
             return self._hist[-1] if self._hist else None
 
-    def peak_since(self, t_s: float) -> float | None:
-        """The strongest reading stamped at or after vehicle time ``t_s`` (None if none).
+    @property
+    def sim_clocked(self) -> bool:
+        """Lockstep, and the readings carry their sim time (:meth:`at`, :meth:`wait_due`)."""
+        with self._cond:
+            return self._lockstep and self._due_s is not None
+
+    def at(self, t_s: float) -> tuple[float, Any] | None:
+        """(stamp, value) of the newest reading stamped at or before vehicle time ``t_s``
+        (sim-clocked readings: the simulator runs ahead of the pilot), None if none."""
+        with self._cond:
+            for t, v in reversed(self._hist):
+                if t <= t_s + 1e-9:
+                    return t, v
+        return None
+
+    def wait_due(self, t_s: float, timeout_s: float) -> bool:
+        """Sim-clocked: block until every reading due at or before vehicle time ``t_s`` has
+        been taken (wall ``timeout_s``; a due reading that misses it is counted late and
+        not waited for again). False if one is missing. Otherwise True at once."""
+        with self._cond:
+            if not (self._lockstep and self._due_s is not None):
+                return True
+
+            def arrived() -> bool:
+                return self._due_s is None or self._due_s > t_s + 1e-9 or self._closed.is_set()
+
+            if arrived():
+                return True
+            if self._late_due_s == self._due_s:
+                return False
+            if self._cond.wait_for(arrived, timeout=timeout_s):
+                return True
+            self._late += 1
+            self._late_due_s = self._due_s
+            return False
+
+    def peak_since(self, t_s: float, until_s: float | None = None) -> float | None:
+        """The strongest reading stamped at or after vehicle time ``t_s`` (and at or before
+        ``until_s``, if given: sim-clocked readings may be stamped ahead) (None if none).
 
         At, too: a stamp is the vehicle time last received, so a reading that arrived just
         after the caller's snapshot at ``t_s`` carries ``t_s`` itself. Such a reading may
         have been in the previous step's peak as well; a peak counted twice is harmless, a
         puff missed is not."""
+        hi = math.inf if until_s is None else until_s + 1e-9
         with self._cond:
-            vals = [c for t, c in self._hist if t >= t_s - 1e-9]
+            vals = [c for t, c in self._hist if t_s - 1e-9 <= t <= hi]
         return max(vals) if vals else None
 
     def forget_after(self, t_s: float) -> None:
@@ -199,6 +266,8 @@ class OdourSource(abc.ABC):
         their stamps are on a clock that no longer runs."""
         with self._cond:
             self._hist = deque(((t, c) for t, c in self._hist if t <= t_s), maxlen=HISTORY_LEN)
+            if self._due_s is not None and self._due_s > t_s:
+                self._due_s = None  # the next due time is on that clock too
 
     def wait_for_readings(self, n: int, timeout_s: float) -> bool:
         """Block until ``n`` readings have been taken in all (wall ``timeout_s``); tests and
@@ -210,7 +279,9 @@ class OdourSource(abc.ABC):
 
     def stats(self) -> dict:
         """Counts for the flight's record: readings taken, malformed, reordered (dropped),
-        discarded at start (datagrams; bytes for serial), and the newest sensor time seen."""
+        discarded at start (datagrams; bytes for serial), the newest sensor time seen, whether
+        the readings were ordered by their sim time (lockstep) and the due ones that came late
+        (0 for a flight that is its seed's alone)."""
         with self._cond:
             return {
                 "source": self.name,
@@ -219,6 +290,8 @@ class OdourSource(abc.ABC):
                 "reordered": self._reordered,
                 "discarded_at_start": self._discarded_at_start,
                 "last_sensor_t_s": self._last_sensor_t,
+                "sim_clocked": self._lockstep and self._due_s is not None,
+                "late": self._late,
             }
 
 
@@ -263,9 +336,17 @@ class UdpOdourSource(OdourSource):
         try:
             while True:
                 try:
-                    self._sock.recv(MAX_DATAGRAM_BYTES + 1)
+                    raw = self._sock.recv(MAX_DATAGRAM_BYTES + 1)
                 except BlockingIOError:
                     return n
+                if self._lockstep:
+                    try:
+                        r = self._parse(raw)
+                    except MalformedReading:
+                        r = None
+                    if r is not None and r.next_t_s is not None:
+                        self._take(r)  # stamped with its sim time: no clock needed
+                        continue
                 n += 1
         finally:
             self._sock.settimeout(_POLL_S)

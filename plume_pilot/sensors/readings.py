@@ -22,10 +22,13 @@ class MalformedReading(ValueError):
 
 @dataclass(frozen=True)
 class Reading:
-    """``value``: a concentration (odour) or (north, east) m/s (wind)."""
+    """``value``: a concentration (odour) or (north, east) m/s (wind). ``next_t_s``: a
+    sim-clocked reading's (the bundled SITL's datagrams) sim time of the sensor's next
+    reading, ``math.inf`` if it sends no more; None for any other sensor."""
 
     value: float | tuple[float, float]
     sensor_t_s: float | None = None
+    next_t_s: float | None = None
 
 
 def _number(text: str, what: str) -> float:
@@ -75,3 +78,16 @@ def datagram_fields(raw: bytes, keys: tuple[str, ...]) -> tuple[dict, float | No
         named = " and ".join(f'"{k}"' for k in keys)
         raise MalformedReading(f"expected a JSON object with {named}, got {raw[:40]!r}")
     return obj, (_json_number(obj, "t_s") if obj.get("t_s") is not None else None)
+
+
+def datagram_reading(obj: dict, value: float | tuple[float, float], sensor_t_s: float | None) -> Reading:
+    """The reading of a datagram's object, with its ``next_t_s`` if it has the key (a
+    sim-clocked sensor: ``t_s`` is then on the vehicle's clock; ``null``: no further reading)."""
+    if "next_t_s" not in obj:
+        return Reading(value, sensor_t_s)
+    if sensor_t_s is None:
+        raise MalformedReading('"next_t_s" without "t_s": a sim-clocked reading needs its time')
+    nxt = math.inf if obj["next_t_s"] is None else _json_number(obj, "next_t_s")
+    if nxt <= sensor_t_s:
+        raise MalformedReading(f"next_t_s: must be after t_s ({sensor_t_s}), got {nxt}")
+    return Reading(value, sensor_t_s, nxt)

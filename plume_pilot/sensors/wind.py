@@ -10,8 +10,9 @@ Formats (ASCII / UTF-8 JSON, one reading per line or datagram; the odour's conve
 
 * serial: ``<north_m_s> <east_m_s>`` or ``<sensor_time_s> <north_m_s> <east_m_s>`` (space,
   tab or comma between), each line ending in ``\\n``. Blank lines are ignored.
-* udp: ``{"north_m_s": 0.1, "east_m_s": 2.0}`` with optional ``"t_s"`` (the sensor's clock);
-  other keys are ignored.
+* udp: ``{"north_m_s": 0.1, "east_m_s": 2.0}`` with optional ``"t_s"`` (the sensor's clock)
+  and ``"next_t_s"`` (a sim-clocked sensor's, the bundled SITL's: :mod:`.input`); other keys
+  are ignored.
 
 Stamping with vehicle time on arrival, reordering, malformed readings (counted and warned
 about once, never used) are :class:`plume_pilot.sensors.input.OdourSource`'s, the same code
@@ -22,6 +23,7 @@ failsafe: hold position, never fly blind.
 from __future__ import annotations
 
 import json
+import math
 
 from plume_pilot.sensors.readings import (
     MalformedReading,
@@ -29,6 +31,7 @@ from plume_pilot.sensors.readings import (
     _json_number,
     _number,
     datagram_fields,
+    datagram_reading,
     line_fields,
 )
 
@@ -53,7 +56,7 @@ def parse_wind_line(raw: bytes) -> Reading | None:
 def parse_wind_datagram(raw: bytes) -> Reading:
     """One UDP datagram -> a reading: ``{"north_m_s": n, "east_m_s": e, "t_s": optional}``."""
     obj, t = datagram_fields(raw, ("north_m_s", "east_m_s"))
-    return Reading((_json_number(obj, "north_m_s"), _json_number(obj, "east_m_s")), t)
+    return datagram_reading(obj, (_json_number(obj, "north_m_s"), _json_number(obj, "east_m_s")), t)
 
 
 def format_wind_line(north_m_s: float, east_m_s: float, sensor_t_s: float | None = None) -> bytes:
@@ -62,9 +65,14 @@ def format_wind_line(north_m_s: float, east_m_s: float, sensor_t_s: float | None
     return f"{head}{north_m_s:.4f} {east_m_s:.4f}\n".encode("ascii")
 
 
-def format_wind_datagram(north_m_s: float, east_m_s: float, sensor_t_s: float | None = None) -> bytes:
-    """The UDP datagram for a reading."""
+def format_wind_datagram(
+    north_m_s: float, east_m_s: float, sensor_t_s: float | None = None, next_t_s: float | None = None
+) -> bytes:
+    """The UDP datagram for a reading; ``next_t_s`` (with ``sensor_t_s``; ``math.inf``: none
+    follows) makes it sim-clocked, as the bundled SITL's."""
     obj: dict = {"north_m_s": north_m_s, "east_m_s": east_m_s}
     if sensor_t_s is not None:
         obj["t_s"] = sensor_t_s
+    if next_t_s is not None:
+        obj["next_t_s"] = None if math.isinf(next_t_s) else next_t_s
     return json.dumps(obj).encode("utf-8")
