@@ -178,7 +178,7 @@ class SitlAutopilot:
             self.clock,
             self.out,
             self.mission,
-            (self.ftp, self.log_transfer, self.shell, self.modes.follow),
+            (self.ftp, self.log_transfer, self.shell, self.modes.follow, self.telemetry.origin),
         )
         self.failures = FailureInjection(
             flavour, self.params, self.out, self.clock, self.modes, self.telemetry

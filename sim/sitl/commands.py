@@ -72,7 +72,6 @@ class CommandHandler:
         self.protocols = tuple(p for p in (mission, *protocols) if p is not None)
         self.px4 = flavour == M.PX4
         self.scenario = scenario
-        self.local_origin = scenario.local_origin_ned_m
         self.s = state
         self.machine = machine
         self.tm = telemetry
@@ -357,7 +356,7 @@ class CommandHandler:
             # An absolute local target (LOCAL_NED; PX4's BODY_NED) is relative to the
             # estimator's origin (ArduCopter ModeGuided::set_destination, ABOVE_ORIGIN):
             # into the scenario's NED, which the modes fly in.
-            o = self.local_origin
+            o = self.tm.origin.ned_m
             px = [None if v is None else v + o[i] for i, v in enumerate(px)]
         yaw = msg.yaw if used[6] else None
         yaw_rate = msg.yaw_rate if used[7] else None

@@ -17,6 +17,7 @@ from sim.sitl import modes as M
 from sim.sitl.battery import BatteryModel
 from sim.sitl.default_rates import default_rates_hz, streams_from_boot
 from sim.sitl.estimators import OdourSensor, WindEstimator
+from sim.sitl.gps_origin import GpsOrigin
 from sim.sitl.kinematics import GRAVITY_M_S2, KinematicState
 from sim.sitl.mode_machine import ModeMachine
 from sim.sitl.outputs import Outputs, SimClock
@@ -98,7 +99,8 @@ class TelemetryStreams:
         self.flavour = flavour
         self.px4 = flavour == M.PX4
         self.scenario = scenario
-        self.local_origin = scenario.local_origin_ned_m
+        # The estimator's origin: the local frame, SET_GPS_GLOBAL_ORIGIN, GPS_GLOBAL_ORIGIN.
+        self.origin = GpsOrigin(flavour, scenario, clock, out, lambda: machine.position_valid())
         self.seed = seed
         self.s = state
         self.machine = machine
@@ -139,6 +141,7 @@ class TelemetryStreams:
             "ODOR": self.odour_msg,
             "TIMESYNC": self.timesync_request,
             "AUTOPILOT_VERSION": self.autopilot_version,
+            "GPS_GLOBAL_ORIGIN": self.origin.message,  # on request (or an interval)
         }
         if self.px4:  # on request only, as PX4's onboard link (ArduPilot's is not modelled)
             self.builders["HIGHRES_IMU"] = self.highres_imu
@@ -299,9 +302,8 @@ class TelemetryStreams:
         )
 
     def to_local(self, north_m: float, east_m: float, down_m: float) -> tuple[float, float, float]:
-        """A scenario-NED point in the autopilot's local NED (``Scenario.local_origin_ned_m``)."""
-        o = self.local_origin
-        return north_m - o[0], east_m - o[1], down_m - o[2]
+        """A scenario-NED point in the autopilot's local NED (``gps_origin.GpsOrigin``)."""
+        return self.origin.to_local(north_m, east_m, down_m)
 
     def local_position(self):
         p, v = self.to_local(*self.s.pos), self.s.vel
