@@ -372,8 +372,11 @@ class CommandHandler:
             return
         pr = self.params
         opts = int(pr["GUID_OPTIONS"]) if "GUID_OPTIONS" in pr else 0
+        t_us = self.clock.t_us
+        # The attitude target flown now (None outside OFFBOARD / GUIDED; level after a timeout).
+        q0 = attitude_target.start_q(self.machine.attitude_command(), self.s.yaw_rad, t_us)
         at, outcome = attitude_target.decode(
-            msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, self.clock.t_us
+            msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, t_us, q0, self.s.yaw_rate_rad_s
         )
         self.out.count(f"rx_attitude_target_{outcome}")
         if outcome == "stop":

@@ -239,7 +239,7 @@ class ModeMachine:
         levels it and stops climbing after GUID_TIMEOUT (ModeGuided::angle_control_run)."""
         if self.manual.flies(self.mode):
             return self.manual.attitude(self.mode)
-        at = self.attitude
+        at = None if self.attitude is None else self.attitude.now(self.clock.t_us)
         if at is None or self.behaviour not in _STEERED:
             return self.blind_descent()
         if not self.px4 and self.clock.t_us - at.t_us > self.params["GUID_TIMEOUT"] * 1e6:
