@@ -99,8 +99,8 @@ def _register_link(p: argparse.ArgumentParser) -> None:
         default="pymavlink",
         help="the MAVLink client under the pilot: pymavlink (the default; tlog, signing, "
         "lockstep) or mavsdk (MAVSDK 4.x, pip install 'plume-pilot[mavsdk]': its Action and "
-        "Offboard plugins fly, its MavlinkDirect feeds the telemetry; no tlog, signing or "
-        "lockstep; a listening --connect needs a fixed port)",
+        "Offboard plugins fly, its MavlinkDirect feeds the telemetry; the tlog through its "
+        "raw connection; no signing or lockstep; a listening --connect needs a fixed port)",
     )
     p.add_argument(
         "--signing-key",
@@ -201,7 +201,7 @@ def _vehicle(args: argparse.Namespace, url: str, key: bytes | None, log_dir: Pat
         if args.backend == "mavsdk":
             from plume_pilot.vehicle.mavsdk import MavsdkVehicle
 
-            vehicle = MavsdkVehicle(url, log_path=log_dir / "mavsdk.log")
+            vehicle = MavsdkVehicle(url, log_path=log_dir / "mavsdk.log", tlog=log_dir / "flight.tlog")
         else:
             vehicle = MavlinkVehicle(
                 url, tlog=log_dir / "flight.tlog", lockstep=args.lockstep, signing_key=key

@@ -24,6 +24,10 @@ vehicle time). ``stop_commanding`` destroys the ``Offboard`` plugin, which stops
 re-send without the mode change ``Offboard.stop()`` makes (it switches to Hold): the pilot
 never fights for control. There is no lockstep here (MAVSDK answers the SITL's TIMESYNC at
 once from its own clock): against ``plume-pilot sitl`` run it free (``--speed``).
+
+With ``tlog``, libmavsdk gets a ``raw://`` connection and this backend owns the socket
+(:mod:`plume_pilot.vehicle.mavsdk.raw_link`), writing every valid frame received and every
+frame sent to the tlog as the pymavlink backend does.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ import sys
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, BinaryIO, TextIO
 
 from plume_common.connection import normalize_url
 from plume_pilot.vehicle.base import (
@@ -42,6 +46,7 @@ from plume_pilot.vehicle.base import (
     CommandRejected,
     ConnectTimeout,
     LinkLost,
+    LogWriteFailed,
     Mode,
     Telemetry,
     Vehicle,
@@ -52,6 +57,7 @@ from plume_pilot.vehicle.mavlink.decode import VehicleState, mavlink
 from plume_pilot.vehicle.mavlink.stream import stream_stats
 from plume_pilot.vehicle.mavsdk.log import MavsdkLog
 from plume_pilot.vehicle.mavsdk.messages import DirectMessage, mavsdk_url
+from plume_pilot.vehicle.mavsdk.raw_link import RAW_URL, RawLink
 
 _CONFIRM_S = 2.5  # vehicle seconds for a mode / armed flag to show in the heartbeat
 _WALL_BACKSTOP_S = 5.0  # a frozen link must not hang the pilot
@@ -74,7 +80,10 @@ class MavsdkVehicle(Vehicle):
     """A PX4 or ArduPilot vehicle through MAVSDK. ``url`` in either form ``fly --connect``
     takes; a listening port must be given (not 0). ``host_clock``: the computer's clock.
     ``log_path``: libmavsdk's own log lines go to this file, only its warnings and errors
-    to ``log_echo`` (default: libmavsdk prints them all to stderr)."""
+    to ``log_echo`` (default: libmavsdk prints them all to stderr). ``tlog`` (a path, or a
+    binary file object): every frame received and sent, as the pymavlink backend writes it;
+    a failure to write it is raised once as LogWriteFailed from the next telemetry() /
+    wait_until()."""
 
     def __init__(
         self,
@@ -84,6 +93,7 @@ class MavsdkVehicle(Vehicle):
         host_clock: HostClock | None = None,
         log_path: Path | None = None,
         log_echo: TextIO | None = sys.stderr,
+        tlog: str | Path | BinaryIO | None = None,
     ) -> None:
         self.mavsdk = import_mavsdk()
         # libmavsdk's own log lines: to log_path (warnings and errors also to log_echo).
@@ -92,6 +102,10 @@ class MavsdkVehicle(Vehicle):
         self.sdk_url = mavsdk_url(url)
         self.setpoint_rate_hz = float(setpoint_rate_hz)
         self.host: HostClock = host_clock or SystemClock()
+        # With a tlog, the socket is this backend's and libmavsdk is on raw:// (``link``, as
+        # the pymavlink backend's: flight.py reports its log_error).
+        self.link = RawLink(self.url, self.host, tlog) if tlog is not None else None
+        self._log_failure_reported = False
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
         self._closed = threading.Event()
@@ -141,10 +155,14 @@ class MavsdkVehicle(Vehicle):
         self.source_system, self.source_component = config.system_id, config.component_id
         if self._log is not None:
             self._log.open()
+        if self.link is not None:
+            self.link.open()
         self._sdk = m.Mavsdk(config)
-        res = self._sdk.add_any_connection(self.sdk_url)
+        res = self._sdk.add_any_connection(self.sdk_url if self.link is None else RAW_URL)
         if res != m.ConnectionResult.SUCCESS:
             raise ConnectTimeout(f"MAVSDK could not open {self.sdk_url}: {res.name}")
+        if self.link is not None:
+            self.link.start(self._sdk)
         while self._system is None:
             if self._connect_abort is not None:
                 raise ConnectTimeout(self._connect_abort)
@@ -250,15 +268,31 @@ class MavsdkVehicle(Vehicle):
         self._closed.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self.link is not None:
+            self.link.stop_receiving()  # no bytes into a libmavsdk being destroyed
         if self._sdk is not None:
             self._sdk.destroy()  # plugins and subscriptions first (Mavsdk.destroy's order)
             self._sdk = None
+        if self.link is not None:
+            self.link.close()
         if self._log is not None:
             self._log.close()
             self._log = None
 
     # ------------------------------------------------------------------ telemetry
+    def _raise_log_failure(self) -> None:
+        """Raise LogWriteFailed once, on the first call after the tlog stopped."""
+        err = None if self.link is None else self.link.log_error
+        if err is not None and not self._log_failure_reported:
+            self._log_failure_reported = True
+            name = self.link.log_name if self.link is not None else ""
+            raise LogWriteFailed(
+                f"flight log {name}: {err.strerror or err}; logging stopped (reception goes on)"
+            )
+
     def telemetry(self) -> Telemetry:
+        """The newest snapshot. Raises LogWriteFailed once after the tlog failed."""
+        self._raise_log_failure()
         with self._lock:
             return decode.snapshot(self.state, self.clock, self.host.monotonic())
 
@@ -267,6 +301,7 @@ class MavsdkVehicle(Vehicle):
             return decode.odour_peak_since(self.state, t_s)
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
+        self._raise_log_failure()
         w0 = self.host.monotonic()
         with self._cond:
             reboots = self.clock.reboots
