@@ -187,3 +187,14 @@ def test_ardupilot_drops_a_bad_latitude_even_before_its_fix():
     lp = _latest(h, "LOCAL_POSITION_NED")
     assert (lp.x, lp.y, lp.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
     assert not h.events("gps_origin_set")
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_gps_global_origin_at_an_interval(flavour):
+    h = Harness(flavour=flavour)
+    h.run(2.0)
+    res = h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 500_000)
+    assert res == mavlink.MAV_RESULT_ACCEPTED
+    n0 = len(h.rx)
+    h.run(2.0)
+    assert len(_origins(h, n0)) in (4, 5)  # 2 Hz for 2 s
