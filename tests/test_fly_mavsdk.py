@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from pymavlink import mavutil
 from sitl_util import assert_resumed_after_link_drop, ev
 
 from plume_common import dataconf
@@ -161,6 +162,15 @@ def test_cli_flies_to_the_source_through_mavsdk(tmp_path, autopilot):
     assert stream["setpoints_sent"] > 0 and stream["stream_vehicle_s"] > 0, stream
     # Flown by MAVSDK: the commands the SITL counted came from MAVSDK's identity (1:195).
     assert set(final["link"]["rx_sources"]) == {"1:195"}
+    # The flight's tlog (MAVSDK on raw://): both directions, as the pymavlink backend writes it.
+    tlog = mavutil.mavlink_connection(str(tmp_path / "log" / "flight.tlog"), dialect="ardupilotmega")
+    seen: dict[tuple[int, str], int] = {}
+    while (m := tlog.recv_match()) is not None:
+        key = (m.get_srcComponent(), m.get_type())
+        seen[key] = seen.get(key, 0) + 1
+    # Every setpoint the pilot streamed, and MAVSDK's own wall-clock re-sends besides.
+    assert seen[(195, "SET_POSITION_TARGET_LOCAL_NED")] >= stream["setpoints_sent"]
+    assert seen[(1, "HEARTBEAT")] > 10 and seen[(1, "NAMED_VALUE_FLOAT")] > 100
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
