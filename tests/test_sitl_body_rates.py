@@ -164,3 +164,14 @@ def test_non_finite_rates_are_dropped(flavour):
     assert h.ap.counters["rx_attitude_target_nonfinite"] == 3
     assert h.ap.modes.attitude is before
     assert h.ap.counters.get("handler_errors", 0) == 0
+
+
+def test_ardupilot_rates_after_the_timeout_turn_from_level():
+    h = Harness(scenario(), "ardupilot")
+    h.arm_and_takeoff()
+    _fly(h, 0.5, 0.2, 0.0, 0.0, 0.5)
+    assert h.ap.modes.attitude_command().tilt_rad == pytest.approx(0.1, abs=0.011)
+    h.run(3.2)  # GUID_TIMEOUT: the controller's target is level now
+    h.send(_rates_msg(h, 0.0, 0.0, 0.0, 0.5))
+    assert h.ap.modes.attitude_command().tilt_rad == pytest.approx(0.0, abs=1e-9)
+    assert len(h.events("guided_timeout")) == 1

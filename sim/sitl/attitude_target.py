@@ -88,12 +88,15 @@ def advance(q: tuple[float, ...], rates_rad_s: tuple[float, float, float], dt_s:
     return qmul(q, (math.cos(half), rates_rad_s[0] * s, rates_rad_s[1] * s, rates_rad_s[2] * s))
 
 
-def start_q(prev: AttitudeTarget | None, yaw_rad: float, t_us: int) -> tuple[float, float, float, float]:
+def start_q(
+    prev: AttitudeTarget | None, yaw_rad: float, t_us: int, timeout_us: int | None = None
+) -> tuple[float, float, float, float]:
     """Where a new body-rate target starts turning from: the target in force now (the
-    controllers' own attitude target), else level at the vehicle's heading."""
+    controllers' own attitude target; level at its heading once older than ``timeout_us``,
+    as ArduCopter's angle_control_run levels it), else level at the vehicle's heading."""
     if prev is not None:
         cur = prev.now(t_us)
-        if cur.q is not None:
+        if cur.q is not None and (timeout_us is None or t_us - prev.t_us <= timeout_us):
             return (cur.q[0], cur.q[1], cur.q[2], cur.q[3])
         return level_q(cur.yaw_rad)
     return level_q(yaw_rad)

@@ -373,8 +373,11 @@ class CommandHandler:
         pr = self.params
         opts = int(pr["GUID_OPTIONS"]) if "GUID_OPTIONS" in pr else 0
         t_us = self.clock.t_us
-        # The attitude target flown now (None outside OFFBOARD / GUIDED; level after a timeout).
-        q0 = attitude_target.start_q(self.machine.attitude_command(), self.s.yaw_rad, t_us)
+        # Rates turn from the attitude target flown now (none outside OFFBOARD / GUIDED).
+        steered = self.machine.behaviour in (M.Behaviour.OFFBOARD, M.Behaviour.GUIDED)
+        timeout_us = None if self.px4 else int(pr["GUID_TIMEOUT"] * 1e6)
+        prev = self.machine.attitude if steered else None
+        q0 = attitude_target.start_q(prev, self.s.yaw_rad, t_us, timeout_us)
         at, outcome = attitude_target.decode(
             msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, t_us, q0, self.s.yaw_rate_rad_s
         )
