@@ -198,3 +198,21 @@ def test_gps_global_origin_at_an_interval(flavour):
     n0 = len(h.rx)
     h.run(2.0)
     assert len(_origins(h, n0)) in (4, 5)  # 2 Hz for 2 s
+
+
+def test_px4_during_boot_no_origin_until_one_is_set():
+    h = Harness(flavour="px4")
+    h.run(0.2)  # no fix yet: no origin to send
+    n0 = len(h.rx)
+    h.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    assert _origins(h, n0) == []
+    home = h.ap.scenario.home
+    lat0, lon0 = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
+    n1 = len(h.rx)
+    h.send(_origin_msg(h, lat0, lon0, round(home.alt_m * 1000)))
+    (new,) = _origins(h, n1)  # the answer had none to send; the stream sends the new one
+    assert (new.latitude, new.longitude) == (lat0, lon0)
+    h.run(2.0)
+    lp = _latest(h, "LOCAL_POSITION_NED")
+    start = h.ap.scenario.vehicle_start_ned_m
+    assert (lp.x, lp.y, lp.z) == pytest.approx((start[0], start[1], 0.0), abs=0.02)

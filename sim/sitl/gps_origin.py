@@ -77,11 +77,12 @@ class GpsOrigin:
 
     # ------------------------------------------------------------------ the message
     def message(self):
-        """GPS_GLOBAL_ORIGIN, or None while there is no origin to send: PX4's stream needs a
-        global position (``xy_global && z_global``), ArduPilot's ``send_ekf_origin`` an origin."""
-        if self.px4 and not self._position_valid():
+        """GPS_GLOBAL_ORIGIN, or None while there is no origin to send: none before the first
+        fix unless a client set one; PX4's stream also needs a global position
+        (``xy_global && z_global``), ArduPilot's ``send_ekf_origin`` only an origin."""
+        if self._booting() and not self.client_set:
             return None
-        if not self.px4 and self._booting() and not self.client_set:
+        if self.px4 and not self._position_valid():
             return None
         lat, lon, alt = self.geodetic()
         t_us = self.set_us if self.px4 else self.clock.t_us  # ref_timestamp / micros64()
@@ -117,12 +118,12 @@ class GpsOrigin:
             return
         # Location.alt is in cm: packet.altitude / 10 (C division, towards zero).
         self._move(lat, lon, int(msg.altitude / 10) * 0.01)
-        self.client_set = True
         self._send()  # set_ekf_origin: MSG_ORIGIN
 
     def _move(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         self.ned_m = self._ned_of(lat_deg, lon_deg, alt_m)
         self.set_us = self.clock.t_us
+        self.client_set = True
         self.out.count("rx_origin_set")
         self.out.event(
             "gps_origin_set", lat_deg=lat_deg, lon_deg=lon_deg, alt_m=alt_m, origin_ned_m=list(self.ned_m)
