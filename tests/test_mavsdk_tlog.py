@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import os
+import socket
 import struct
 import time
 from collections import Counter
@@ -143,3 +144,21 @@ def test_the_tlog_record_format_is_the_pymavlink_backends(tmp_path):
     assert data[8] == 0xFD  # a MAVLink 2 frame follows
     length = data[9]
     assert len(data) >= 8 + 10 + length + 2
+
+
+def test_a_listening_link_with_a_tlog(tmp_path):
+    # fly's other form: the pilot listens (udpin), the autopilot sends to it.
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    tlog = tmp_path / "flight.tlog"
+    v = MavsdkVehicle(f"udpin:127.0.0.1:{port}", tlog=tlog, log_path=tmp_path / "mavsdk.log", log_echo=None)
+    with SitlProcess(DEMO_SCENARIO, port, speed=2.0, autopilot="px4", duration_s=60.0):
+        try:
+            v.connect(timeout_s=30)
+            t0 = v.telemetry().t_s
+            assert v.wait_until(t0 + 1.0, timeout_s=10.0).t_s >= t0 + 1.0 - 1e-6
+        finally:
+            v.close()
+    types = Counter((m.get_srcComponent(), m.get_type()) for _, m in _read_tlog(tlog))
+    assert types[(1, "HEARTBEAT")] >= 1 and types[(195, "HEARTBEAT")] >= 1
