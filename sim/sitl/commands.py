@@ -72,7 +72,6 @@ class CommandHandler:
         self.protocols = tuple(p for p in (mission, *protocols) if p is not None)
         self.px4 = flavour == M.PX4
         self.scenario = scenario
-        self.local_origin = scenario.local_origin_ned_m
         self.s = state
         self.machine = machine
         self.tm = telemetry
@@ -357,7 +356,7 @@ class CommandHandler:
             # An absolute local target (LOCAL_NED; PX4's BODY_NED) is relative to the
             # estimator's origin (ArduCopter ModeGuided::set_destination, ABOVE_ORIGIN):
             # into the scenario's NED, which the modes fly in.
-            o = self.local_origin
+            o = self.tm.origin.ned_m
             px = [None if v is None else v + o[i] for i, v in enumerate(px)]
         yaw = msg.yaw if used[6] else None
         yaw_rate = msg.yaw_rate if used[7] else None
@@ -373,8 +372,14 @@ class CommandHandler:
             return
         pr = self.params
         opts = int(pr["GUID_OPTIONS"]) if "GUID_OPTIONS" in pr else 0
+        t_us = self.clock.t_us
+        # Rates turn from the attitude target flown now (none outside OFFBOARD / GUIDED).
+        steered = self.machine.behaviour in (M.Behaviour.OFFBOARD, M.Behaviour.GUIDED)
+        timeout_us = None if self.px4 else int(pr["GUID_TIMEOUT"] * 1e6)
+        prev = self.machine.attitude if steered else None
+        q0 = attitude_target.start_q(prev, self.s.yaw_rad, t_us, timeout_us)
         at, outcome = attitude_target.decode(
-            msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, self.clock.t_us
+            msg, self.px4, opts, pr.max_climb_m_s, pr.max_descent_m_s, t_us, q0, self.s.yaw_rate_rad_s
         )
         self.out.count(f"rx_attitude_target_{outcome}")
         if outcome == "stop":
