@@ -13,9 +13,13 @@ import math
 import os
 import signal
 import sys
+from typing import TYPE_CHECKING, TextIO
 
 from plume_common import resources
 from plume_common.cli import BUNDLED, HelpFormatter
+
+if TYPE_CHECKING:
+    from sim.sitl.runner import Runner, TruthWriter
 
 # Where the SITL sends MAVLink unless told (PX4 SITL's offboard port).
 DEFAULT_URL = "udpout:127.0.0.1:14540"
@@ -26,6 +30,33 @@ DESCRIPTION = (
     "input; 3 a link that failed, or a truth file or log that could not be written whole "
     "(disk full: the simulation runs on for the pilot, what was written is kept)."
 )
+
+
+def _add_clock_options(p: argparse.ArgumentParser) -> None:
+    """How sim time runs against wall time: a speed-up, or lockstep with the client."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--speed", type=float, default=None, help="sim time = SPEED x wall time (default: 1)")
+    g.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance sim time only as fast as the client echoes vehicle time",
+    )
+    p.add_argument(
+        "--lockstep-lead-ms",
+        type=int,
+        default=100,
+        metavar="MS",
+        help="lockstep: how far sim time may run ahead of the newest echoed vehicle time, "
+        "and the delay at which client messages are applied",
+    )
+    p.add_argument(
+        "--lockstep-idle-s",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="lockstep: wall seconds without a newer echo after which the sim runs on by itself "
+        "(named in the truth as lockstep_idle); tests raise it so a slow machine cannot change a flight",
+    )
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
@@ -50,29 +81,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         help="udpout:HOST:PORT or udpin:HOST:PORT (or MAVSDK's udpout://HOST:PORT, "
         f"udpin://HOST:PORT); repeatable (default: {DEFAULT_URL})",
     )
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--speed", type=float, default=None, help="sim time = SPEED x wall time (default: 1)")
-    g.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="advance sim time only as fast as the client echoes vehicle time",
-    )
-    p.add_argument(
-        "--lockstep-lead-ms",
-        type=int,
-        default=100,
-        metavar="MS",
-        help="lockstep: how far sim time may run ahead of the newest echoed vehicle time, "
-        "and the delay at which client messages are applied",
-    )
-    p.add_argument(
-        "--lockstep-idle-s",
-        type=float,
-        default=1.0,
-        metavar="S",
-        help="lockstep: wall seconds without a newer echo after which the sim runs on by itself "
-        "(named in the truth as lockstep_idle); tests raise it so a slow machine cannot change a flight",
-    )
+    _add_clock_options(p)
     p.add_argument(
         "--seed", type=int, default=0, help="seed of the wind, the plume and the sensor noise (>= 0)"
     )
@@ -143,56 +152,63 @@ def _write_port_file(path: str, port: int) -> None:
     tmp.replace(p)
 
 
-def run(args: argparse.Namespace, prog: str = PROG) -> int:
-    """The SITL run the parsed ``args`` ask for; the exit code. ``prog`` names the command
-    in what it prints."""
-    from plume_common.connection import normalize_url, udp_host_port
-    from plume_common.dataconf import ConfigError
-    from plume_common.signing import parse_signing_key
-    from sim.sitl.launch import build_runner, load_scenario
-    from sim.sitl.link import LinkError
-    from sim.sitl.runner import TruthWriter
+class _BadArgument(Exception):
+    """An argument the run refuses; its text is the error's."""
 
-    _unwritten.clear()
-    try:
-        scenario = load_scenario(resources.resolve(args.scenario) if args.scenario else None)
-    except ConfigError as e:
-        return _error(prog, str(e))
-    speed = 1.0 if args.speed is None else args.speed
+
+def _out_of_range(args: argparse.Namespace, speed: float) -> str | None:
+    """The first number argument out of its range, as the error's text (None: all in range)."""
     if not (math.isfinite(speed) and speed > 0):
-        return _error(prog, f"--speed must be > 0, got {speed}")
+        return f"--speed must be > 0, got {speed}"
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        return _error(prog, f"--duration must be > 0, got {args.duration}")
+        return f"--duration must be > 0, got {args.duration}"
     if args.seed < 0:  # numpy's SeedSequence takes non-negative integers only
-        return _error(prog, f"--seed must be >= 0, got {args.seed}")
+        return f"--seed must be >= 0, got {args.seed}"
     if not 10 <= args.lockstep_lead_ms <= 10_000:
-        return _error(prog, f"--lockstep-lead-ms must be in [10, 10000], got {args.lockstep_lead_ms}")
+        return f"--lockstep-lead-ms must be in [10, 10000], got {args.lockstep_lead_ms}"
     if not (math.isfinite(args.lockstep_idle_s) and 0 < args.lockstep_idle_s <= 3600):
-        return _error(prog, f"--lockstep-idle-s must be in (0, 3600], got {args.lockstep_idle_s}")
+        return f"--lockstep-idle-s must be in (0, 3600], got {args.lockstep_idle_s}"
+    return None
+
+
+def _links(args: argparse.Namespace) -> tuple[bytes | None, list[str], tuple[str, int] | None]:
+    """The signing key, the MAVLink URLs and the anemometer's address the arguments name;
+    :class:`_BadArgument` for one that does not parse."""
+    from plume_common.connection import normalize_url, udp_host_port
+    from plume_common.signing import parse_signing_key
+
     key = None
     if args.signing_key is not None:
         try:
             key = parse_signing_key(args.signing_key)
         except ValueError as e:
-            return _error(prog, f"--signing-key: {e}")
+            raise _BadArgument(f"--signing-key: {e}") from e
     try:
         # One parser of connection strings for every face: MAVSDK's udpout://HOST:PORT
         # becomes udpout:HOST:PORT before the sim sees it.
         urls = [normalize_url(u) for u in args.mavlink or [DEFAULT_URL]]
     except ValueError as e:
-        return _error(prog, f"--mavlink: {e}")
+        raise _BadArgument(f"--mavlink: {e}") from e
     anemometer = None
     if args.anemometer is not None:
         try:
             anemometer = udp_host_port(args.anemometer, "--anemometer")
         except ValueError as e:
-            return _error(prog, str(e))
-    truth_fh = None
-    if args.truth:
-        try:
-            truth_fh = open(args.truth, "w", encoding="utf-8")  # noqa: SIM115 - closed in finally
-        except OSError as e:
-            return _error(prog, f"--truth {args.truth}: {e.strerror or e}")
+            raise _BadArgument(str(e)) from e
+    return key, urls, anemometer
+
+
+def _truth(args: argparse.Namespace, prog: str) -> tuple[TextIO | None, TruthWriter | None]:
+    """The ``--truth`` file, opened, and its writer (None, None without it); a write that
+    fails later is said once and stops the truth, not the simulation."""
+    from sim.sitl.runner import TruthWriter
+
+    if not args.truth:
+        return None, None
+    try:
+        truth_fh = open(args.truth, "w", encoding="utf-8")  # noqa: SIM115 - the caller closes it
+    except OSError as e:
+        raise _BadArgument(f"--truth {args.truth}: {e.strerror or e}") from e
 
     def truth_failed(e: OSError) -> None:
         _say(
@@ -200,7 +216,29 @@ def run(args: argparse.Namespace, prog: str = PROG) -> int:
             "here (the records before it are kept), the simulation runs on"
         )
 
-    sink = TruthWriter(truth_fh, on_error=truth_failed) if truth_fh else None
+    return truth_fh, TruthWriter(truth_fh, on_error=truth_failed)
+
+
+def run(args: argparse.Namespace, prog: str = PROG) -> int:
+    """The SITL run the parsed ``args`` ask for; the exit code. ``prog`` names the command
+    in what it prints."""
+    from plume_common.dataconf import ConfigError
+    from sim.sitl.launch import build_runner, load_scenario
+
+    _unwritten.clear()
+    try:
+        scenario = load_scenario(resources.resolve(args.scenario) if args.scenario else None)
+    except ConfigError as e:
+        return _error(prog, str(e))
+    speed = 1.0 if args.speed is None else args.speed
+    bad = _out_of_range(args, speed)
+    if bad is not None:
+        return _error(prog, bad)
+    try:
+        key, urls, anemometer = _links(args)
+        truth_fh, sink = _truth(args, prog)
+    except _BadArgument as e:
+        return _error(prog, str(e))
     runner = None
     try:
         try:
@@ -220,47 +258,7 @@ def run(args: argparse.Namespace, prog: str = PROG) -> int:
             )
         except (ValueError, OSError) as e:
             return _error(prog, f"--mavlink: {e}")
-        if args.port_file:
-            try:
-                _write_port_file(args.port_file, runner.endpoints[0].sock.getsockname()[1])
-            except OSError as e:
-                return _error(prog, f"--port-file {args.port_file}: {e.strerror or e}")
-        old = {s: signal.signal(s, runner.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        _say(
-            f"{prog}: {args.autopilot} on {', '.join(urls)}, "
-            f"{'lockstep' if args.lockstep else f'speed {speed:g}x'}, seed {args.seed}"
-        )
-        try:
-            final = runner.run()
-        except LinkError as e:
-            # What was simulated up to the failure is kept, then the failure is the exit.
-            if sink and e.final is not None:
-                sink(e.final)
-            return _error(prog, f"--mavlink: {e}", code=3)
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-        if sink:
-            sink(final)
-        _say(
-            json.dumps(
-                {
-                    k: final[k]
-                    for k in (
-                        "t_s",
-                        "closest_approach_m",
-                        "crossed_source_line",
-                        "crossing_plume_y_m",
-                        "success",
-                        "failsafes",
-                    )
-                }
-            ),
-            "stdout",
-        )
-        if sink is not None and sink.error is not None:
-            return _error(prog, f"--truth {args.truth}: incomplete, {sink.records} records written", code=3)
-        return 3 if _unwritten else 0
+        return _serve(runner, args, prog, urls, speed, sink)
     finally:
         if runner is not None:
             runner.close()
@@ -269,3 +267,58 @@ def run(args: argparse.Namespace, prog: str = PROG) -> int:
                 truth_fh.close()
             except OSError:
                 pass  # the writer has the error (a failed flush leaves the rest unwritable)
+
+
+def _serve(
+    runner: Runner,
+    args: argparse.Namespace,
+    prog: str,
+    urls: list[str],
+    speed: float,
+    sink: TruthWriter | None,
+) -> int:
+    """Run the built ``runner`` to its end (SIGINT/SIGTERM stop it): the port file first, the
+    final record last, to the truth and, in brief, to stdout; the exit code."""
+    from sim.sitl.link import LinkError
+
+    if args.port_file:
+        try:
+            _write_port_file(args.port_file, runner.endpoints[0].sock.getsockname()[1])
+        except OSError as e:
+            return _error(prog, f"--port-file {args.port_file}: {e.strerror or e}")
+    old = {s: signal.signal(s, runner.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    _say(
+        f"{prog}: {args.autopilot} on {', '.join(urls)}, "
+        f"{'lockstep' if args.lockstep else f'speed {speed:g}x'}, seed {args.seed}"
+    )
+    try:
+        final = runner.run()
+    except LinkError as e:
+        # What was simulated up to the failure is kept, then the failure is the exit.
+        if sink and e.final is not None:
+            sink(e.final)
+        return _error(prog, f"--mavlink: {e}", code=3)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if sink:
+        sink(final)
+    _say(
+        json.dumps(
+            {
+                k: final[k]
+                for k in (
+                    "t_s",
+                    "closest_approach_m",
+                    "crossed_source_line",
+                    "crossing_plume_y_m",
+                    "success",
+                    "failsafes",
+                )
+            }
+        ),
+        "stdout",
+    )
+    if sink is not None and sink.error is not None:
+        return _error(prog, f"--truth {args.truth}: incomplete, {sink.records} records written", code=3)
+    return 3 if _unwritten else 0
