@@ -247,48 +247,12 @@ def fly_mission(
             vehicle.telemetry().t_s,
             f"connected: {vehicle.autopilot.value} mode {vehicle.telemetry().mode_name}",
         )
-        try:
-            log.open()
-        except OSError:
-            # No flight without its record: nothing has been commanded yet.
-            outcome = MissionResult(
-                Outcome.VEHICLE_ERROR,
-                f"flight log write failed ({log.error}); not taking off",
-                vehicle.telemetry().t_s,
-            )
-            status.event(outcome.t_end_s, f"END {outcome.outcome}: {outcome.reason}")
-        else:
-            outcome = _run(runner_, stop_event)
+        outcome = _logged_run(runner_, log, status, vehicle, stop_event)
         stream = vehicle.stream_stats()
     finally:
         log.close()
         vehicle.close()
-    summary = {
-        "mission": mission.name,
-        "outcome": outcome.outcome,
-        "exit_code": outcome.exit_code,
-        "reason": outcome.reason,
-        "end_action": outcome.action,
-        "autopilot": vehicle.autopilot.value,
-        "failsafes": outcome.failsafes,
-        "times_s": {
-            "start": runner_.t_start_s,
-            "takeoff": runner_.t_takeoff_s,
-            "search": runner_.t_search_s,
-            "first_detection": runner_.t_first_detection_s,
-            "last_detection": runner_.t_last_detection_s,
-            "end": outcome.t_end_s,
-            "log_last": log.samples[-1].t_s if log.samples else None,
-        },
-        "wall_duration_s": time.time() - t_wall0,
-        "samples": len(log.samples),
-        "metrics": search_metrics(log.samples, runner_),
-        "source_estimate": source_estimate_summary(runner_, mission),
-        "setpoint_stream": {k: v for k, v in stream.items() if k != "commands"},
-        # Where the odour came from (fly --odour wraps the vehicle), counted after close.
-        "odour_source": vehicle.odour_stats() if hasattr(vehicle, "odour_stats") else {"source": "mavlink"},
-        "wind_source": vehicle.wind_stats() if hasattr(vehicle, "wind_stats") else {"source": "mavlink"},
-    }
+    summary = _summary(mission, vehicle, outcome, runner_, log, stream, t_wall0)
     errors = [e for e in (log.error, _tlog_error(vehicle)) if e]
     if errors:
         summary["log_errors"] = errors  # only then: a whole flight's summary is as before
@@ -299,6 +263,66 @@ def fly_mission(
             res.log_errors.append(err)
             res.summary_written = False
     return res
+
+
+def _logged_run(
+    runner: MissionRunner,
+    log: FlightLog,
+    status: _Status,
+    vehicle: Vehicle,
+    stop_event: threading.Event | StopRequest | None,
+) -> MissionResult:
+    """Open the flight log, then fly: no flight without its record (a log that cannot be
+    opened ends it before anything is commanded)."""
+    try:
+        log.open()
+    except OSError:
+        outcome = MissionResult(
+            Outcome.VEHICLE_ERROR,
+            f"flight log write failed ({log.error}); not taking off",
+            vehicle.telemetry().t_s,
+        )
+        status.event(outcome.t_end_s, f"END {outcome.outcome}: {outcome.reason}")
+        return outcome
+    return _run(runner, stop_event)
+
+
+def _summary(
+    mission: Mission,
+    vehicle: Vehicle,
+    outcome: MissionResult,
+    runner: MissionRunner,
+    log: FlightLog,
+    stream: dict,
+    t_wall0: float,
+) -> dict:
+    """summary.json's content for a flight that connected (without its log errors)."""
+    return {
+        "mission": mission.name,
+        "outcome": outcome.outcome,
+        "exit_code": outcome.exit_code,
+        "reason": outcome.reason,
+        "end_action": outcome.action,
+        "autopilot": vehicle.autopilot.value,
+        "failsafes": outcome.failsafes,
+        "times_s": {
+            "start": runner.t_start_s,
+            "takeoff": runner.t_takeoff_s,
+            "search": runner.t_search_s,
+            "first_detection": runner.t_first_detection_s,
+            "last_detection": runner.t_last_detection_s,
+            "end": outcome.t_end_s,
+            "log_last": log.samples[-1].t_s if log.samples else None,
+        },
+        "wall_duration_s": time.time() - t_wall0,
+        "samples": len(log.samples),
+        "metrics": search_metrics(log.samples, runner),
+        "source_estimate": source_estimate_summary(runner, mission),
+        "setpoint_stream": {k: v for k, v in stream.items() if k != "commands"},
+        # Where the odour came from (fly --odour wraps the vehicle), counted after close.
+        "odour_source": vehicle.odour_stats() if hasattr(vehicle, "odour_stats") else {"source": "mavlink"},
+        "wind_source": vehicle.wind_stats() if hasattr(vehicle, "wind_stats") else {"source": "mavlink"},
+    }
 
 
 def _cause(stop_event: threading.Event | StopRequest) -> str:
