@@ -122,13 +122,21 @@ def summarise(
         # and of this invocation (less than the campaign's after a resume).
         "flights_wall_s_total": float(sum(r[k]["wall_s"] for r in records for k in ks if k in r)),
         "invocation_wall_s": wall_s,
-        "by": {},
+        "by": _by_grid(campaign, records, ks, radii, ar),
     }
+    return out
+
+
+def _by_grid(
+    campaign: Campaign, records: list[dict], ks: Sequence[str], radii: list[float], ar: float
+) -> dict:
+    """The blocks of every grid key's values, for the keys the records take two or more of."""
+    by = {}
     for key in campaign.grid_keys:
         values = list(dict.fromkeys(r["cell"][key] for r in records))
         if len(values) >= 2:
-            out["by"][key] = [_by_value(records, key, v, ks, radii, ar) for v in values]
-    return out
+            by[key] = [_by_value(records, key, v, ks, radii, ar) for v in values]
+    return by
 
 
 def _idled(flight: dict) -> bool:

@@ -20,6 +20,7 @@ import math
 import multiprocessing
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -134,12 +135,7 @@ def run_campaign(
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
     t0 = time.monotonic()
-    opts = campaign.spec.sitl
-    mode = resolve_sitl_mode(sitl_mode or opts.mode, campaign.spec.pilot_backend)
-    speed = opts.speed if speed is None else speed
-    bad = pilot_backend_refusal(campaign.spec.pilot_backend, mode, speed)
-    if bad:
-        raise ValueError(f"pilot backend {campaign.spec.pilot_backend}: {bad}")
+    mode, speed = _sitl(campaign, sitl_mode, speed)
     store = CampaignStore(out_dir, campaign, mode)
     out = stream if stream is not None else sys.stderr
 
@@ -154,18 +150,7 @@ def run_campaign(
             todo = [i for i in range(campaign.n_flights) if i not in done]
             if stop_after_flights is not None:
                 todo = todo[:stop_after_flights]
-            where = (
-                f"{workers} worker(s)"
-                if backend is None
-                else f"Dask scheduler {backend.address} ({backend.n_workers()} workers)"
-            )
-            out.write(
-                f"campaign {campaign.spec.name}: {campaign.n_flights} flights over {len(campaign.cells)} "
-                f"cells, {len(done)} already done, SITL {mode}"
-                f"{f' x{speed:g}' if mode == 'speed' else ''}, pilot {campaign.spec.pilot_backend}, "
-                f"{where} -> {store.out}\n"
-            )
-            out.flush()
+            _announce(out, campaign, len(done), mode, speed, workers, backend, store.out)
             prog = FlightProgress(campaign.n_flights, len(done), out)
 
             def keep(rec: dict) -> None:
@@ -175,29 +160,76 @@ def run_campaign(
                 store.add(rec)
                 prog.flight(rec)
 
-            tasks = []
-            for i in todo:
-                d = store.prepare(i)
-                tasks.append(
-                    (
-                        campaign.flight(i),
-                        str(d),
-                        mode,
-                        speed,
-                        campaign.spec.arrival_radius_m,
-                        campaign.spec.ideal,
-                        campaign.spec.sitl_baseline,
-                    )
-                )
-            if tasks and backend is not None:
-                from plume_pilot.campaign.dask import run_on_cluster
-
-                run_on_cluster(backend, flight_task, tasks, keep, interrupts)
-            elif tasks:
-                warm_before_fork(kernels.warm_up)
-                run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
+            tasks = [_task(campaign, i, str(store.prepare(i)), mode, speed) for i in todo]
+            if tasks:
+                _fly(tasks, workers, backend, keep, interrupts)
     if store.complete():
         store.assemble()
         if make_report:
             report.write_report(store.out, campaign, store.records(), mode, time.monotonic() - t0, speed)
     return store.out
+
+
+def _sitl(campaign: Campaign, sitl_mode: str | None, speed: float | None) -> tuple[str, float]:
+    """The SITL mode and speed flown (the arguments over the file's ``sitl``); ValueError
+    for a mode this harness cannot run or the pilot backend refuses."""
+    opts = campaign.spec.sitl
+    mode = resolve_sitl_mode(sitl_mode or opts.mode, campaign.spec.pilot_backend)
+    speed_ = opts.speed if speed is None else speed
+    bad = pilot_backend_refusal(campaign.spec.pilot_backend, mode, speed_)
+    if bad:
+        raise ValueError(f"pilot backend {campaign.spec.pilot_backend}: {bad}")
+    return mode, speed_
+
+
+def _fly(
+    tasks: list[tuple], workers: int, backend: Any, keep: Callable[[dict], None], interrupts: Interrupts
+) -> None:
+    """Fly ``tasks`` on the cluster of ``backend``, else in local worker processes, each
+    record to ``keep`` as it finishes."""
+    if backend is not None:
+        from plume_pilot.campaign.dask import run_on_cluster
+
+        run_on_cluster(backend, flight_task, tasks, keep, interrupts)
+    else:
+        warm_before_fork(kernels.warm_up)
+        run_in_workers(flight_task, tasks, min(workers, len(tasks)), keep, lambda n: None, interrupts)
+
+
+def _announce(
+    out: TextIO,
+    campaign: Campaign,
+    n_done: int,
+    mode: str,
+    speed: float,
+    workers: int,
+    backend: Any,
+    to: Path,
+) -> None:
+    """The campaign's first line: what is flown, how, where to."""
+    where = (
+        f"{workers} worker(s)"
+        if backend is None
+        else f"Dask scheduler {backend.address} ({backend.n_workers()} workers)"
+    )
+    out.write(
+        f"campaign {campaign.spec.name}: {campaign.n_flights} flights over {len(campaign.cells)} "
+        f"cells, {n_done} already done, SITL {mode}"
+        f"{f' x{speed:g}' if mode == 'speed' else ''}, pilot {campaign.spec.pilot_backend}, "
+        f"{where} -> {to}\n"
+    )
+    out.flush()
+
+
+def _task(campaign: Campaign, i: int, flight_dir: str, mode: str, speed: float) -> tuple:
+    """:func:`flight_task`'s arguments for flight ``i``."""
+    spec = campaign.spec
+    return (
+        campaign.flight(i),
+        flight_dir,
+        mode,
+        speed,
+        spec.arrival_radius_m,
+        spec.ideal,
+        spec.sitl_baseline,
+    )

@@ -14,6 +14,7 @@ from plume_pilot.cli.common import BUNDLED, HelpFormatter
 
 if TYPE_CHECKING:  # the campaign package loads only when a campaign runs
     from plume_pilot.campaign.spec import Campaign
+    from plume_pilot.running.dask_backend import DaskBackend
 
 # How long --scheduler waits for the scheduler to answer before it is an error, s.
 _CONNECT_TIMEOUT_S = 5.0
@@ -136,14 +137,14 @@ def _pilot_backend_checked(args: argparse.Namespace, campaign: Campaign) -> str 
     return None
 
 
-def run(args: argparse.Namespace) -> int:
+def _loaded(args: argparse.Namespace) -> Campaign | str:
+    """The campaign the arguments name, or the error's text."""
     from plume_common.dataconf import ConfigError
     from plume_pilot.campaign import load_campaign
-    from plume_pilot.campaign.runner import run_campaign
 
     bad = _checked(args)
     if bad:
-        return _error(bad)
+        return bad
     try:
         campaign = load_campaign(
             resources.resolve(args.file),
@@ -152,21 +153,37 @@ def run(args: argparse.Namespace) -> int:
             pilot_backend=args.pilot_backend,
         )
     except ConfigError as e:
-        return _error(str(e))
-    bad = _pilot_backend_checked(args, campaign)
-    if bad:
-        return _error(bad)
-    backend = None
-    if args.scheduler is not None:
-        from plume_pilot.running.dask_backend import DaskBackend
+        return str(e)
+    return _pilot_backend_checked(args, campaign) or campaign
 
-        try:
-            backend = DaskBackend(args.scheduler, connect_timeout_s=_CONNECT_TIMEOUT_S)
-            backend.n_workers()
-        except (OSError, RuntimeError, ValueError) as e:
-            if backend is not None:
-                backend.close()
-            return _error(f"--scheduler {args.scheduler!r}: {e}")
+
+def _cluster(args: argparse.Namespace) -> DaskBackend | str | None:
+    """The Dask cluster ``--scheduler`` names, connected (None without it), or the error's text."""
+    if args.scheduler is None:
+        return None
+    from plume_pilot.running.dask_backend import DaskBackend
+
+    backend = None
+    try:
+        backend = DaskBackend(args.scheduler, connect_timeout_s=_CONNECT_TIMEOUT_S)
+        backend.n_workers()
+    except (OSError, RuntimeError, ValueError) as e:
+        if backend is not None:
+            backend.close()
+        return f"--scheduler {args.scheduler!r}: {e}"
+    return backend
+
+
+def run(args: argparse.Namespace) -> int:
+    from plume_common.dataconf import ConfigError
+    from plume_pilot.campaign.runner import run_campaign
+
+    campaign = _loaded(args)
+    if isinstance(campaign, str):
+        return _error(campaign)
+    backend = _cluster(args)
+    if isinstance(backend, str):
+        return _error(backend)
     out = Path(args.out)
     try:
         bad = _prepared(args, out, backend)
