@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from plume_common import resources
-from plume_pilot.flight import fly_mission
+from plume_pilot.flight import FlightResult, fly_mission
 from plume_pilot.mission import Mission, load_mission
 from plume_pilot.sitl import load_scenario
 from plume_pilot.threshold import mission_in_world
@@ -186,6 +186,24 @@ def fly_lockstep(
             if injector is not None:
                 injector.close()
         rc = sitl.stop()
+    return _record(autopilot, seed, res, crash, vehicle, injector, rc, workdir, w0)
+
+
+def _record(
+    autopilot: str,
+    seed: int,
+    res: FlightResult | None,
+    crash: str,
+    vehicle: MavlinkVehicle,
+    injector: Injector | None,
+    rc: int | None,
+    workdir: Path,
+    w0: float,
+) -> dict:
+    """The flight's record from the pilot's result and counters and the SITL's truth; a
+    flight that ended without a crash but with receiver, stream or handler errors, or a
+    SITL that did not exit 0, is a crash too."""
+    truth_path = workdir / "truth.jsonl"
     states, events, final = read_truth(truth_path)
     final = final or {}
     link = final.get("link", {})
