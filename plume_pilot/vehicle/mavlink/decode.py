@@ -172,22 +172,7 @@ def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: 
     typ = msg.get_type()
     src = (msg.get_srcSystem(), msg.get_srcComponent())
     if typ == "HEARTBEAT":
-        if msg.autopilot not in (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
-            return False  # a GCS or another companion
-        if st.hb_mono is None:
-            # Lock on the first autopilot: from now on only its frames count.
-            st.target_system, st.target_component = src
-        elif src != (st.target_system, st.target_component):
-            return False
-        _count_frame(st, msg)
-        st.autopilot = Autopilot.PX4 if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4 else Autopilot.ARDUPILOT
-        st.hb_mono = mono
-        st.hb_t = vclock.t_s if vclock.t_s is not None else 0.0
-        st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        st.mode, st.mode_name = (
-            px4_mode(msg.custom_mode) if st.autopilot is Autopilot.PX4 else copter_mode(msg.custom_mode)
-        )
-        return True
+        return _heartbeat(st, msg, src, mono, vclock)
     if st.hb_mono is None or src != (st.target_system, st.target_component):
         return False  # not (yet) the autopilot we locked on
     _count_frame(st, msg)
@@ -197,6 +182,34 @@ def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: 
     st.last_rx_mono = mono
     st.seen.add(typ)
     vt = vclock.t_s if vclock.t_s is not None else 0.0
+    _take(st, typ, msg, mono, vt, own_system)
+    return True
+
+
+def _heartbeat(st: VehicleState, msg, src: tuple[int, int], mono: float, vclock: VehicleClock) -> bool:
+    """An autopilot HEARTBEAT: lock on the first one heard, then its armed state and mode
+    (False: not an autopilot, or not the one locked on)."""
+    if msg.autopilot not in (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
+        return False  # a GCS or another companion
+    if st.hb_mono is None:
+        # Lock on the first autopilot: from now on only its frames count.
+        st.target_system, st.target_component = src
+    elif src != (st.target_system, st.target_component):
+        return False
+    _count_frame(st, msg)
+    st.autopilot = Autopilot.PX4 if msg.autopilot == mavlink.MAV_AUTOPILOT_PX4 else Autopilot.ARDUPILOT
+    st.hb_mono = mono
+    st.hb_t = vclock.t_s if vclock.t_s is not None else 0.0
+    st.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    st.mode, st.mode_name = (
+        px4_mode(msg.custom_mode) if st.autopilot is Autopilot.PX4 else copter_mode(msg.custom_mode)
+    )
+    return True
+
+
+def _take(st: VehicleState, typ: str, msg, mono: float, vt: float, own_system: int) -> None:
+    """The data of a message from the autopilot locked on, received at host time ``mono`` and
+    vehicle time ``vt``."""
     if typ == "LOCAL_POSITION_NED":
         st.pos = (msg.x, msg.y, msg.z)
         st.vel = (msg.vx, msg.vy, msg.vz)
@@ -242,7 +255,6 @@ def apply(st: VehicleState, msg, mono: float, vclock: VehicleClock, own_system: 
     elif typ == "STATUSTEXT":
         text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
         st.statustext.append((vt, text.rstrip("\x00")))
-    return True
 
 
 def heartbeat_age_s(st: VehicleState, vclock: VehicleClock, mono: float) -> float | None:
