@@ -120,10 +120,9 @@ class FakeVehicle(Vehicle):
             return LandedState.LANDING
         return LandedState.IN_AIR if self.pos[2] < -0.1 else LandedState.ON_GROUND
 
-    def _physics(self) -> None:
-        dt = self.dt_s
-        if self.armed:
-            self.battery = max(0.0, self.battery - self.drain * dt)
+    def _target(self) -> list[float]:
+        """The velocity the current mode flies (NED, m/s), and the mode changes that come with
+        it (take-off height reached, the offboard stream lost)."""
         if self.mode is Mode.OFFBOARD and self.armed and self._guided_climb:
             assert self.takeoff_alt is not None  # takeoff() set it with _guided_climb
             err = -self.takeoff_alt - self.pos[2]
@@ -160,6 +159,13 @@ class FakeVehicle(Vehicle):
                 target = [0.0, 0.0, 0.7]
         else:
             target = [0.0, 0.0, 0.0]
+        return target
+
+    def _physics(self) -> None:
+        dt = self.dt_s
+        if self.armed:
+            self.battery = max(0.0, self.battery - self.drain * dt)
+        target = self._target()
         a = min(1.0, dt / self.tau)
         dv = [a * (target[i] - self.vel[i]) for i in range(3)]
         if self.max_accel is not None:
