@@ -18,9 +18,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from plume_common import dataconf, resources
-from plume_pilot.flight import fly_mission
+from plume_pilot.flight import FlightResult, fly_mission
 from plume_pilot.metrics import judge, source_estimate_error_m
-from plume_pilot.mission import load_mission
+from plume_pilot.mission import Mission, load_mission
 from plume_pilot.sitl import belief_reach_error, load_scenario
 from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle import VehicleError
@@ -114,6 +114,28 @@ def plot_flight(png: Path, scenario_path: Path, states: list[dict]) -> None:
     fig.savefig(png, dpi=120)
 
 
+def _demo_mission(mission_path: Path, scenario_path: Path) -> Mission:
+    """The mission, its threshold filled in from the scenario's world; ConfigError for a
+    mission whose belief cannot reach where the scenario puts the vehicle or the source."""
+    scenario = load_scenario(scenario_path)
+    mission = mission_in_world(load_mission(mission_path), scenario.world)
+    unreachable = belief_reach_error(mission, scenario)
+    if unreachable is not None:
+        raise dataconf.ConfigError(unreachable[1], unreachable[0], f"{mission_path} (in {scenario_path})")
+    return mission
+
+
+def _verdict(summary: dict, states: list[dict], final: dict | None, scenario_path: Path) -> dict:
+    """The truth's verdict on the flight, with the source estimate's error when the pilot
+    made one."""
+    verdict = judge(summary, states, final)
+    est = summary["source_estimate"]["ned_m"]
+    if est is not None:
+        scen = dataconf.load(Scenario, scenario_path)
+        verdict["source_estimate_error_m"] = source_estimate_error_m((est[0], est[1]), scen)
+    return verdict
+
+
 def run_demo(
     mission_path: Path = DEMO_MISSION,
     scenario_path: Path = DEMO_SCENARIO,
@@ -137,12 +159,39 @@ def run_demo(
     # Absolute: the SITL subprocess runs from the package root, not the caller's directory.
     out = (out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    scenario = load_scenario(scenario_path)
-    mission = mission_in_world(load_mission(mission_path), scenario.world)
-    unreachable = belief_reach_error(mission, scenario)
-    if unreachable is not None:
-        raise dataconf.ConfigError(unreachable[1], unreachable[0], f"{mission_path} (in {scenario_path})")
+    mission = _demo_mission(mission_path, scenario_path)
     truth = out / "truth.jsonl"
+    res, sitl_rc = _fly(mission, scenario_path, out, speed, autopilot, seed, quiet, on_sitl_exit)
+    states, events, final = read_truth(truth)
+    png = out / "flight.png"
+    if plot:
+        plot_flight(png, scenario_path, states)
+    verdict = _verdict(res.summary, states, final, scenario_path)
+    (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
+    return {
+        "pilot": res.summary,
+        "truth_final": final,
+        "truth_events": events,
+        "out_dir": str(out),
+        "png": str(png) if plot else None,
+        "success": verdict["success"],
+        "verdict": verdict,
+        "sitl_returncode": sitl_rc,
+    }
+
+
+def _fly(
+    mission: Mission,
+    scenario_path: Path,
+    out: Path,
+    speed: float | None,
+    autopilot: str,
+    seed: int,
+    quiet: bool,
+    on_sitl_exit: Callable[[str], object] | None,
+) -> tuple[FlightResult, int | None]:
+    """Fly ``mission`` against a SITL subprocess (lockstep when ``speed`` is None), its logs
+    and truth in ``out``; the pilot's result and the SITL's exit code."""
     lockstep = speed is None
     vehicle = MavlinkVehicle("udpin:127.0.0.1:0", tlog=out / "flight.tlog", lockstep=lockstep)
     port = vehicle.open()
@@ -153,7 +202,7 @@ def run_demo(
         speed=1.0 if speed is None else speed,
         autopilot=autopilot,
         seed=seed,
-        truth=truth,
+        truth=out / "truth.jsonl",
         log=out / "sitl.log",
     )
     with sitl:
@@ -166,23 +215,4 @@ def run_demo(
             raise
         finally:
             watch.stop()
-    states, events, final = read_truth(truth)
-    png = out / "flight.png"
-    if plot:
-        plot_flight(png, scenario_path, states)
-    verdict = judge(res.summary, states, final)
-    est = res.summary["source_estimate"]["ned_m"]
-    if est is not None:
-        scen = dataconf.load(Scenario, scenario_path)
-        verdict["source_estimate_error_m"] = source_estimate_error_m((est[0], est[1]), scen)
-    (out / "verdict.json").write_text(json.dumps(verdict, indent=2))
-    return {
-        "pilot": res.summary,
-        "truth_final": final,
-        "truth_events": events,
-        "out_dir": str(out),
-        "png": str(png) if plot else None,
-        "success": verdict["success"],
-        "verdict": verdict,
-        "sitl_returncode": sitl.returncode,
-    }
+    return res, sitl.returncode
