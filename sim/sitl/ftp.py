@@ -254,29 +254,9 @@ class Ftp:
             self.sess = None
             self._reply(client, req)
         elif op == LIST:
-            if not self._name_ok(req):
-                self._reply(client, req, nak=E_INVALID_SIZE)
-                return
-            d = normalize(req.text)
-            if d is None or d not in self._dirs():
-                self._reply(client, req, nak=E_NOT_FOUND)  # FailErrno with ENOENT, translated
-                return
-            entries = self._entries(d)
-            if req.offset >= len(entries):
-                self._reply(client, req, nak=E_EOF)
-                return
-            self._list(client, req, entries, eof_past_end=True)
+            self._apm_list(client, req)
         elif op == OPEN_RO:
-            if s is not None:
-                self._reply(client, req, nak=E_FAIL)
-                return
-            if not self._name_ok(req):
-                self._reply(client, req, nak=E_INVALID_SIZE)
-                return
-            content = self._open(client, req)
-            if content is not None:
-                self.sess = _Session(content, client, req.session, now)
-                self._reply(client, req, data=struct.pack("<I", self._open_size))
+            self._apm_open(client, req, s, now)
         elif op in (READ, BURST):
             if s is None:
                 self._reply(client, req, nak=E_NOT_FOUND)
@@ -301,6 +281,36 @@ class Ftp:
             self._reply(client, req, nak=E_FAIL_ERRNO, errno=EROFS)
         else:
             self._reply(client, req, nak=E_FAIL)  # GCS_FTP: unsupported opcode -> Fail
+
+    def _apm_list(self, client, req: _Req) -> None:
+        """GCS_FTP ListDirectory: a directory that is not there is NAK FileNotFound; an
+        offset past its entries, NAK EOF."""
+        if not self._name_ok(req):
+            self._reply(client, req, nak=E_INVALID_SIZE)
+            return
+        d = normalize(req.text)
+        if d is None or d not in self._dirs():
+            self._reply(client, req, nak=E_NOT_FOUND)  # FailErrno with ENOENT, translated
+            return
+        entries = self._entries(d)
+        if req.offset >= len(entries):
+            self._reply(client, req, nak=E_EOF)
+            return
+        self._list(client, req, entries, eof_past_end=True)
+
+    def _apm_open(self, client, req: _Req, s: _Session | None, now: int) -> None:
+        """GCS_FTP OpenFileRO: the one session slot taken by the file (NAK Fail while the
+        client's own session holds a file)."""
+        if s is not None:
+            self._reply(client, req, nak=E_FAIL)
+            return
+        if not self._name_ok(req):
+            self._reply(client, req, nak=E_INVALID_SIZE)
+            return
+        content = self._open(client, req)
+        if content is not None:
+            self.sess = _Session(content, client, req.session, now)
+            self._reply(client, req, data=struct.pack("<I", self._open_size))
 
     def _apm_burst(self, client, req: _Req, s: _Session) -> None:
         """GCS_FTP BurstReadFile: up to 2000 packets of ``size`` bytes (0: 239); a short
