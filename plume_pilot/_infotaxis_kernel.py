@@ -30,6 +30,8 @@ import math
 import numba
 import numpy as np
 
+from plume_pilot.navigation import splitmix64
+
 _jit = numba.njit(cache=True, nogil=True)
 
 # A&S 9.8.1, 9.8.5, 9.8.6 (the same tuples as infotaxis_model).
@@ -148,18 +150,14 @@ def hit(idx, dt_s, log_b, pos, origin, axis, wind_speed, cu, cw, model):
             log_b[j, g] += math.log(-math.expm1(-max(r * dt, 1e-300)))
 
 
-@_jit
-def _splitmix64(x):
-    z = x + np.uint64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    return z ^ (z >> np.uint64(31))
+# The navigator's own hash, compiled (as ``experiment.kernels.stream`` does): one definition.
+_splitmix64 = _jit(splitmix64)
 
 
 @_jit
 def _uniform(seed, counter, stream):
     """``navigation._uniform`` for one flier: uniform [0, 1) from (seed, counter, stream)."""
-    key = _splitmix64(seed ^ _splitmix64(np.uint64(counter) * np.uint64(4) + np.uint64(stream)))
+    key = _splitmix64(seed ^ _splitmix64(np.uint64(counter) * np.uint64(4) + np.uint64(stream)))  # type: ignore[arg-type]
     return np.float64(key >> np.uint64(11)) * (1.0 / 9007199254740992.0)
 
 
