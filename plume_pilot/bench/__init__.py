@@ -4,6 +4,13 @@ measured in one run (the command line is ``plume_pilot.cli.bench``).
 :data:`SECTIONS` are the SITL and pilot sections after the runner's: the SITL at its
 20x target and flat out; the pilot's stream at 1x and over 20 consecutive flights
 at 20x (no offboard-loss failsafe may fire).
+
+Modules: ``runner`` (the experiment runner's speed and memory), ``curves`` (its cost against
+fliers and live puffs), ``dask`` (Dask scaling), ``sitl`` (the SITL's real-time factor),
+``flight`` (the pilot's setpoint stream and command latency), ``soak`` (junk, many lockstep
+flights, unsigned commands), ``field_flight`` (full-loop field flights' wall time and CPU),
+``infotaxis_step`` and ``infotaxis_speed`` (infotaxis in the pilot's step and in the
+experiments).
 """
 
 from __future__ import annotations

@@ -7,11 +7,11 @@
   flights.csv).
 * :mod:`~plume_pilot.campaign.runner`: the flights in worker processes, a progress line per
   flight, interruption, :func:`run_campaign`.
+* :mod:`~plume_pilot.campaign.dask`: the same flights as tasks on a Dask cluster's workers.
+* :mod:`~plume_pilot.campaign.report`: summary.json, summary.md and the figures.
 
 The store, the worker pool, interruption and the Dask backend are the run plumbing the
 experiment shares (:mod:`plume_pilot.running`).
-* :mod:`~plume_pilot.campaign.dask`: the same flights as tasks on a Dask cluster's workers.
-* :mod:`~plume_pilot.campaign.report`: summary.json, summary.md and the figures.
 
 The command line (``plume-pilot campaign``) lives in ``plume_pilot.cli.campaign``.
 """

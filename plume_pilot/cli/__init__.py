@@ -1,4 +1,4 @@
-"""Command line: ``plume-pilot fly | sitl | demo | experiment | bench``.
+"""Command line: ``plume-pilot fly | sitl | demo | experiment | bench | campaign``.
 
 Thin by design: one module per face registers its parser (``register(subparsers)``) and a
 handler that parses, calls the library functions a user would script with, and maps the

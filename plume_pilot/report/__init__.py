@@ -5,6 +5,11 @@
   backend needed), each PNG with a CSV of exactly the data it plots.
 * :mod:`~plume_pilot.report.claims`: the paper's conclusions, one function per claim.
 * :mod:`~plume_pilot.report.reproduction`: REPRODUCTION.md and the entry points.
+* :mod:`~plume_pilot.report.strategies`: strategies side by side on the same worlds.
+* :mod:`~plume_pilot.report.plume_mean`: the plume's time-mean concentration, the flight
+  figures' backdrop.
+* :mod:`~plume_pilot.report.vehicle_step`: the SITL multicopter's velocity step responses
+  (sim/sitl/README.md's figure and table).
 
 The report reads what the runner wrote and never imports it.
 """

@@ -1,4 +1,6 @@
-"""The Vehicle interface and its backends (pymavlink for PX4 / ArduPilot; a fake for tests)."""
+"""The Vehicle interface (``base``) and its backends: pymavlink for PX4 / ArduPilot
+(``mavlink``), MAVSDK for the same (``mavsdk``, optional), and an in-process fake with an
+injected clock for tests (``fake``)."""
 
 from plume_pilot.vehicle.base import (
     Autopilot,

@@ -2,8 +2,9 @@
 dependency: ``pip install 'plume-pilot[mavsdk]'``).
 
 Modules: ``messages`` (MAVSDK's MavlinkDirect messages made readable by the pymavlink
-backend's pure decoder; MAVSDK's connection strings) and ``vehicle`` (the ``MavsdkVehicle``
-façade). Importing this package does not import ``mavsdk``; making a vehicle does.
+backend's pure decoder; MAVSDK's connection strings), ``log`` (libmavsdk's own log lines into
+a file of the flight's logs) and ``vehicle`` (the ``MavsdkVehicle`` façade). Importing this
+package does not import ``mavsdk``; making a vehicle does.
 """
 
 from plume_pilot.vehicle.mavsdk.messages import DirectMessage, mavsdk_url
