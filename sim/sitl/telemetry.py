@@ -114,16 +114,23 @@ class TelemetryStreams:
         self._sensor_period_us = int(round(scenario.world.dt_s * 1e6))
         self._sensor_next_us = 0
 
-        # Schedule: name -> [period_us or None, next_due_us].
+        self._schedule(scenario, lockstep_timesync)
+        self._builders()
+
+    def _schedule(self, scenario: Scenario, lockstep_timesync: bool) -> None:
+        """Each stream's rate from boot (TIMESYNC at 10 Hz for lockstep) and its next due time."""
         sens = scenario.sensors
         rates = default_rates_hz(scenario.telemetry_rates, self.px4, sens.wind_rate_hz, sens.odour_rate_hz)
         self._later_streams_on = streams_from_boot(scenario.telemetry_rates, self.px4)
         if lockstep_timesync:
             rates["TIMESYNC"] = 10.0
         self.default_period_us = {k: int(round(1e6 / v)) for k, v in rates.items()}
+        # name -> [period_us or None, next_due_us]
         self.streams: dict[str, list] = {k: [p, 0] for k, p in self.default_period_us.items()}
         self.next_due_us = 0
 
+    def _builders(self) -> None:
+        """The message builders by stream name, and the stream of each message id."""
         self.builders: dict[str, Callable[[], object]] = {
             "HEARTBEAT": self.heartbeat,
             "SYS_STATUS": self.sys_status,
