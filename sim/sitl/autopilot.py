@@ -80,6 +80,22 @@ class SitlAutopilot:
         self.scenario = scenario
         self.flavour = flavour
         self.seed = int(seed)
+        sensor_rng = self._wire_world(scenario, flavour, truth_sink)
+        self._wire_vehicle(scenario, flavour, sensor_rng, lockstep_timesync)
+        self._wire_mission(scenario, flavour)
+        self._wire_services(scenario, flavour)
+        self.takeover_done = False
+        self.link_was_up = True
+        self._truth_period_us = int(round(1e6 / scenario.truth_rate_hz))
+        self._truth_next_us = 0
+        self.truth.event(0.0, "boot", flavour=flavour, seed=self.seed, mode=self.mode.label)
+
+    # ------------------------------------------------------------------ wiring (in this order)
+    def _wire_world(
+        self, scenario: Scenario, flavour: str, truth_sink: Callable[[dict], None] | None
+    ) -> np.random.Generator:
+        """The world (wind and plume), the parameters, the flight log and the truth, the sim
+        clock and the outbox; the sensors' random generator (SeedSequence child 1)."""
         world_ss, sensor_ss = np.random.SeedSequence(self.seed).spawn(2)
         sensor_rng = np.random.default_rng(sensor_ss)
         self.world = World(scenario, np.random.default_rng(world_ss), sensor_rng)
@@ -96,6 +112,13 @@ class SitlAutopilot:
         self.out = Outputs(self.clock, self.truth, scenario.faults.link_drop)
         self.step_us = int(round(scenario.step_s * 1e6))
 
+        return sensor_rng
+
+    def _wire_vehicle(
+        self, scenario: Scenario, flavour: str, sensor_rng: np.random.Generator, lockstep_timesync: bool
+    ) -> None:
+        """The vehicle at its start, its battery, modes and motion, its wind and odour
+        sensors, and the telemetry built from them."""
         sn, se, sd = (float(v) for v in scenario.vehicle_start_ned_m)
         yaw = (math.radians(scenario.vehicle_start_yaw_deg) + math.pi) % (2 * math.pi) - math.pi
         self.vehicle = KinematicState(
@@ -134,6 +157,9 @@ class SitlAutopilot:
             lockstep_timesync,
         )
         self.modes.on_armed = lambda: self.out.send(self.telemetry.home_position())
+
+    def _wire_mission(self, scenario: Scenario, flavour: str) -> None:
+        """The mission, fence and rally stores, the mission flown, and the fence checked."""
         self.mission = MissionProtocol(flavour, self.clock, self.out, self._home_item)
         fl = MissionFlight(
             flavour, self.mission, self.vehicle, self.params, self.clock, self.out, scenario.home
@@ -156,6 +182,10 @@ class SitlAutopilot:
         self.telemetry.add_stream(
             "MISSION_CURRENT", mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, self.mission.mission_current, 1.0
         )
+
+    def _wire_services(self, scenario: Scenario, flavour: str) -> None:
+        """FTP, the log protocol, the shell, follow-target (PX4), the failure injection and
+        the command handler that reaches them all."""
         log_dir = "log" if flavour == M.PX4 else "logs"  # each SITL's log directory
         self.ftp = Ftp(
             flavour,
@@ -184,11 +214,6 @@ class SitlAutopilot:
             flavour, self.params, self.out, self.clock, self.modes, self.telemetry
         )
         self.commands.failures = self.failures
-        self.takeover_done = False
-        self.link_was_up = True
-        self._truth_period_us = int(round(1e6 / scenario.truth_rate_hz))
-        self._truth_next_us = 0
-        self.truth.event(0.0, "boot", flavour=flavour, seed=self.seed, mode=self.mode.label)
 
     # ------------------------------------------------------------------ state, read-only views
     @property
