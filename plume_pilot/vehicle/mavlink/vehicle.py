@@ -71,16 +71,28 @@ class MavlinkVehicle(Vehicle):
         self.inbox = Inbox(self.host)  # lockstep: received, not yet applied
         self._echoed = False  # lockstep: a TIMESYNC request (ts1 > 0) has been answered
         self.state = VehicleState()
+        self._wire(tlog, signing_key)
+        self._threads: list[threading.Thread] = []
+        self._log_failure_reported = False
+        self._connect_abort: str | None = None  # abort_connect's reason
+        # Lockstep, after connect: called with the new vehicle time from the caller's thread
+        # whenever an applied message advances it (a soak paces its junk by it).
+        self.on_vehicle_time: Callable[[float], None] | None = None
+        self._hook_t: float | None = None
+
+    def _wire(self, tlog: str | Path | BinaryIO | None, signing_key: bytes | None) -> None:
+        """The link and the parts on it: the setpoint stream, the commander and the receiver
+        (lockstep: into the inbox, applied in vehicle-time order)."""
         self.link = Link(
             self.url,
             host=self.host,
-            source_system=source_system,
-            source_component=source_component,
+            source_system=self.source_system,
+            source_component=self.source_component,
             tlog=tlog,
             signing_key=signing_key,
         )
         self.stream = SetpointStream(
-            rate_hz=setpoint_rate_hz,
+            rate_hz=self.setpoint_rate_hz,
             link=self.link,
             state=self.state,
             vclock=self.clock,
@@ -101,13 +113,6 @@ class MavlinkVehicle(Vehicle):
         )
         on_message = self.inbox.put if self.lockstep else self._on_message
         self.receiver = Receiver(self.link, on_message, self._closed)
-        self._threads: list[threading.Thread] = []
-        self._log_failure_reported = False
-        self._connect_abort: str | None = None  # abort_connect's reason
-        # Lockstep, after connect: called with the new vehicle time from the caller's thread
-        # whenever an applied message advances it (a soak paces its junk by it).
-        self.on_vehicle_time: Callable[[float], None] | None = None
-        self._hook_t: float | None = None
 
     # ------------------------------------------------------------------ views
     @property
