@@ -5,9 +5,10 @@ the run plumbing (``plume_pilot.running``) imports neither ``sim`` nor the exper
 campaign, and the campaign nothing of the experiment (both stand on ``running``);
 ``argparse`` only in the command lines (the pilot's, the SITL's own, their shared help
 layout); no import cycles between modules (imports inside functions count); no module over
-500 lines; nothing outside ``sim`` imports a ``sim._x`` module or reads a private name of
-``sim`` (its public seam for fast paths is ``sim.fastpath``). The checker is tested on
-planted violations too, so a pass means something."""
+500 lines, and at most 15 functions over 60 lines; nothing outside ``sim`` imports a
+``sim._x`` module or reads a private name of ``sim`` (its public seam for fast paths is
+``sim.fastpath``). The checker is tested on planted violations too, so a pass means
+something."""
 
 from __future__ import annotations
 
@@ -19,6 +20,10 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 PACKAGES = ("plume_pilot", "sim", "plume_common")
 MAX_LINES = 500
+# A function over this many lines (``def`` to its last line, docstring included) is long; the
+# house allows a few (the kernels, the controllers), never more than MAX_LONG_FUNCTIONS.
+MAX_FUNCTION_LINES = 60
+MAX_LONG_FUNCTIONS = 15
 
 
 def module_files(root: Path, packages: tuple[str, ...] = PACKAGES) -> dict[str, Path]:
@@ -311,6 +316,21 @@ def oversized(root: Path, packages: tuple[str, ...] = PACKAGES, limit: int = MAX
     return out
 
 
+def long_functions(
+    root: Path, packages: tuple[str, ...] = PACKAGES, limit: int = MAX_FUNCTION_LINES
+) -> list[str]:
+    """Every function and method (nested ones too) longer than ``limit`` lines."""
+    out = []
+    for path in module_files(root, packages).values():
+        for n in ast.walk(ast.parse(path.read_text())):
+            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                assert n.end_lineno is not None  # set by ast.parse
+                length = n.end_lineno - n.lineno + 1
+                if length > limit:
+                    out.append(f"{path.relative_to(root)}:{n.lineno} {n.name}: {length} lines")
+    return sorted(out)
+
+
 # ---------------------------------------------------------------------------- the project
 def test_layers() -> None:
     assert layer_violations(REPO) == []
@@ -322,6 +342,11 @@ def test_no_import_cycles() -> None:
 
 def test_no_module_over_500_lines() -> None:
     assert oversized(REPO) == []
+
+
+def test_few_functions_over_60_lines() -> None:
+    long = long_functions(REPO)
+    assert len(long) <= MAX_LONG_FUNCTIONS, "\n".join(long)
 
 
 def test_a_flight_never_imports_sim() -> None:
@@ -427,6 +452,26 @@ def test_checker_finds_layer_violations(mini: Path) -> None:
 
 def test_checker_finds_oversized_modules(mini: Path) -> None:
     assert oversized(mini) == ["plume_pilot/big.py: 501 lines > 500"]
+
+
+def test_checker_finds_long_functions(tmp_path: Path) -> None:
+    body = "    x = 1\n"
+    nested = "def outer():\n    def inner():\n" + "        x = 1\n" * 60 + "    return inner\n"
+    _write(
+        tmp_path,
+        {
+            "plume_pilot/__init__.py": "",
+            "plume_pilot/f.py": "def long():\n" + body * 60 + "\n\ndef short():\n" + body * 59,
+            "sim/__init__.py": "",
+            "sim/g.py": "class C:\n    def m(self):\n" + "        x = 1\n" * 61 + "\n\n" + nested,
+        },
+    )
+    assert long_functions(tmp_path) == [
+        "plume_pilot/f.py:1 long: 61 lines",
+        "sim/g.py:2 m: 62 lines",
+        "sim/g.py:66 outer: 63 lines",
+        "sim/g.py:67 inner: 61 lines",
+    ]
 
 
 def test_checker_package_init_and_its_submodules(tmp_path: Path) -> None:
