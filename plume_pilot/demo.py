@@ -35,6 +35,8 @@ BENCH_MISSION = resources.bench_mission()
 
 # Lines of the SITL's log quoted when it exits by itself.
 LOG_TAIL_LINES = 10
+# The SITL's ground truth, in the demo's directory.
+TRUTH_NAME = "truth.jsonl"
 
 
 class SitlExited(VehicleError):
@@ -160,7 +162,7 @@ def run_demo(
     out = (out_dir or Path("plume-pilot-demo") / time.strftime("%Y%m%d-%H%M%S")).resolve()
     out.mkdir(parents=True, exist_ok=True)
     mission = _demo_mission(mission_path, scenario_path)
-    truth = out / "truth.jsonl"
+    truth = out / TRUTH_NAME
     res, sitl_rc = _fly(mission, scenario_path, out, speed, autopilot, seed, quiet, on_sitl_exit)
     states, events, final = read_truth(truth)
     png = out / "flight.png"
@@ -202,7 +204,7 @@ def _fly(
         speed=1.0 if speed is None else speed,
         autopilot=autopilot,
         seed=seed,
-        truth=out / "truth.jsonl",
+        truth=out / TRUTH_NAME,
         log=out / "sitl.log",
     )
     with sitl:
