@@ -55,6 +55,9 @@ class PlumeSearch:
         self.peak_odour_ned_m: tuple[float, float, float] | None = None
         self.nav_phase = Phase.WAIT
         self.peak: float | None = None  # the reading the last detection decision used
+        # A detection made while the sensor is in odour now (sense()): what the navigator and
+        # the arrival rule read; the detection itself is the runner's to log.
+        self.in_odour_now = False
         self._line_anchor: tuple[float, float] | None = None  # the newest detection (north, east)
         self.sweep: CrosswindSweep | None = None  # begun at the search's first step
 
@@ -84,7 +87,7 @@ class PlumeSearch:
         peak, detected = self.sense(tel, t_prev_s)
         assert tel.position_ned_m is not None  # fly_step ends the mission without a position
         pos = (tel.position_ned_m[0], tel.position_ned_m[1])
-        vn, ve = self.navigate(t, detected, wind, pos)
+        vn, ve = self.navigate(t, self.in_odour_now, wind, pos)
         if detected:
             assert peak is not None  # a detection has a reading
             self._on_detection(tel, peak)
@@ -149,6 +152,12 @@ class PlumeSearch:
         c = float(self.detector.compensated[0])
         peak = None if math.isnan(c) else c
         self.peak = peak
+        # A slow sensor's tail is a detection but no odour here: a navigator surging on it flies
+        # upwind on air it left seconds ago (MOX searches, training seeds 5800-5847, median
+        # time in puff: 60 % on the detections, 10 % on the present concentration, 6 % in
+        # truth). For a sensor whose decay is not inverted, in_odour() is the compensated
+        # reading at the threshold, which every detection has: this is the detection itself.
+        self.in_odour_now = detected and bool(self.detector.in_odour()[0])
         return peak, detected
 
     def navigate(
@@ -188,7 +197,7 @@ class PlumeSearch:
         # The arrival rule locates odour: it hears of a detection only while the sensor is in
         # odour now, with the concentration it is in (a slow sensor's decay inverted:
         # OdourDetector.present), not of a slow sensor's tail metres on.
-        if self.detector.in_odour()[0]:
+        if self.in_odour_now:
             assert tel.position_ned_m is not None  # fly_step ends the mission without a position
             here = float(self.detector.present[0])
             self.arrival.on_detection(tel.t_s, (tel.position_ned_m[0], tel.position_ned_m[1]), here)
