@@ -20,8 +20,8 @@ import sys
 import numpy as np
 
 from plume_common.sensor_presets import ODOUR_PRESETS
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.detector import DetectorParams, OdourDetector
-from plume_pilot.sitl import load_scenario
 from sim.plume import PuffField, reference_threshold
 from sim.sitl.sensor import OdourResponse
 from sim.wind import WindField

@@ -18,10 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from plume_common import dataconf, resources
+from plume_pilot.bundled_sitl import belief_reach_error, load_scenario
 from plume_pilot.flight import FlightResult, fly_mission
 from plume_pilot.metrics import judge, source_estimate_error_m
 from plume_pilot.mission import Mission, load_mission
-from plume_pilot.sitl import belief_reach_error, load_scenario
 from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.mavlink import MavlinkVehicle

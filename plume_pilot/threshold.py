@@ -7,7 +7,7 @@ and nowhere else: the experiment's groups, batches, snapshot and recorded config
 call :func:`sensor_in_world`; the faces that fly a mission in the bundled SITL (the demo,
 the campaign's cells, the testing harness, the soak, flight and infotaxis benchmarks) call
 :func:`mission_in_world` with the scenario's world; what measures the world at that level
-(the infotaxis fit, the report's backdrop, ``plume_pilot.sitl.world_threshold``) calls
+(the infotaxis fit, the report's backdrop, ``plume_pilot.bundled_sitl.world_threshold``) calls
 :func:`world_threshold`. A real flight has no world to fill it from:
 ``plume_pilot.mission.check_flyable`` refuses a mission that left it unset.
 """

@@ -412,7 +412,7 @@ def mini(tmp_path: Path) -> Path:
             "plume_pilot/running/store.py": "from plume_pilot.experiment.spec import Spec\n",
             "plume_pilot/running/files.py": "import numpy\nfrom plume_common import keys\n",
             "plume_pilot/campaign/__init__.py": "",
-            "plume_pilot/campaign/runner.py": "def f():\n    from plume_pilot.experiment import workers\n",
+            "plume_pilot/campaign/run.py": "def f():\n    from plume_pilot.experiment import workers\n",
             "plume_pilot/campaign/store.py": "from plume_pilot.running import files\n",
             "plume_pilot/experiment/__init__.py": "",
             "plume_pilot/experiment/spec.py": "from plume_pilot.running import files\n",
@@ -438,7 +438,7 @@ def test_checker_finds_layer_violations(mini: Path) -> None:
     HOMES = "plume_pilot.cli, sim.sitl.cli, plume_common.cli"
     assert layer_violations(mini) == [
         "plume_common.leans: plume_common imports plume_pilot or sim",
-        "plume_pilot.campaign.runner: the campaign imports the experiment (shared plumbing is "
+        "plume_pilot.campaign.run: the campaign imports the experiment (shared plumbing is "
         "plume_pilot.running)",
         "plume_pilot.lib: imports plume_pilot.cli (only plume_pilot.cli may)",
         f"plume_pilot.lib: uses argparse (command lines live in {HOMES})",

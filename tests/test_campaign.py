@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from plume_common.dataconf import ConfigError
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.flights import (
     IdealVehicle,
@@ -24,10 +25,9 @@ from plume_pilot.campaign.flights import (
     source_estimate_ne,
     verdict,
 )
-from plume_pilot.campaign.runner import run_campaign
+from plume_pilot.campaign.run import run_campaign
 from plume_pilot.campaign.spec import scenario_yaml
 from plume_pilot.cli import main
-from plume_pilot.sitl import load_scenario
 from sim.sitl.autopilot import SitlAutopilot
 
 ROOT = Path(__file__).resolve().parents[1]

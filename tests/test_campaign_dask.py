@@ -26,7 +26,7 @@ distributed = pytest.importorskip("distributed")
 from sitl_util import procs_mentioning  # noqa: E402
 
 from plume_pilot.campaign import load_campaign  # noqa: E402
-from plume_pilot.campaign.runner import run_campaign  # noqa: E402
+from plume_pilot.campaign.run import run_campaign  # noqa: E402
 from plume_pilot.cli import main  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,7 +161,7 @@ def test_interrupt_keeps_finished_flights_stops_the_workers_flights_and_resume_c
 def _kill_worker_once(marker: str, victim: int, flight, flight_dir: str, *rest, on_progress=None) -> dict:
     """In the flight's child process: the first time flight ``victim`` comes, kill the worker
     (this child's parent) as a lost machine would; this child then dies with it."""
-    from plume_pilot.campaign.runner import flight_task
+    from plume_pilot.campaign.run import flight_task
 
     if flight.index == victim and not os.path.exists(marker):
         Path(marker).write_text(str(os.getppid()))
@@ -175,11 +175,11 @@ def test_a_lost_worker_costs_only_its_flight(
 ) -> None:
     import functools
 
-    from plume_pilot.campaign import runner
+    from plume_pilot.campaign import run
     from plume_pilot.running.dask_backend import DaskBackend
 
     marker = tmp_path / "killed"
-    monkeypatch.setattr(runner, "flight_task", functools.partial(_kill_worker_once, str(marker), 1))
+    monkeypatch.setattr(run, "flight_task", functools.partial(_kill_worker_once, str(marker), 1))
     out = tmp_path / "d"
     with DaskBackend(cluster) as b:
         run_campaign(load_campaign(campaign_file), out, backend=b, stream=io.StringIO())

@@ -19,11 +19,11 @@ import yaml
 
 from plume_common import resources
 from plume_common.signing import parse_signing_key
+from plume_pilot.bundled_sitl import load_scenario, world_threshold
 from plume_pilot.cli import main
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
 from plume_pilot.flight import StopRequest, fly_mission
 from plume_pilot.mission import load_mission
-from plume_pilot.sitl import load_scenario, world_threshold
 from plume_pilot.vehicle import ConnectTimeout
 from plume_pilot.vehicle.fake import FakeVehicle
 from sim.sitl.process import ROOT, SitlProcess

@@ -446,7 +446,7 @@ def test_several_experiments_in_one_pool_give_each_ones_own_bytes(tmp_path: Path
         .replace("fields_per_batch: 2", "fields_per_batch: 3"),
     }
     specs = {k: load_spec(_write(tmp_path, t, f"{k}.yaml")) for k, t in texts.items()}
-    from plume_pilot.experiment.runner import forget_measurements
+    from plume_pilot.experiment.run import forget_measurements
 
     alone = {}
     for k, (spec, groups) in specs.items():
@@ -481,7 +481,7 @@ class _PlainBackend:
 
 
 def test_a_backend_without_jobs_gets_the_measurements_first(tmp_path: Path) -> None:
-    from plume_pilot.experiment.runner import forget_measurements
+    from plume_pilot.experiment.run import forget_measurements
 
     text = SMALL.replace(", y_half_width_m: 1.5", "").replace("time_limit_s: 60.0", "time_limit_s: 10.0")
     f = _write(tmp_path, text)
@@ -498,7 +498,7 @@ def test_batches_of_experiments_with_costlier_reports_run_first(tmp_path: Path, 
     meandering sweep's (two, and its half of Fig. 7), whatever the order of the files; and
     the weight the runner orders by is the number of figures each report draws."""
     from plume_pilot import report
-    from plume_pilot.experiment import runner
+    from plume_pilot.experiment import run
 
     short = SMALL.replace("n_fields: 3", "n_fields: 2")
     meander = short.replace("name: small", "name: meander").replace(
@@ -509,10 +509,10 @@ def test_batches_of_experiments_with_costlier_reports_run_first(tmp_path: Path, 
 
     def record(jobs, workers, keep, on_progress, interrupts) -> None:
         order.extend(j.key for j in jobs if j.key[0] == "batch")
-        runner._here(jobs, keep, on_progress, interrupts)
+        run._here(jobs, keep, on_progress, interrupts)
 
-    monkeypatch.setattr(runner, "run_jobs_in_workers", record)
-    dirs = runner.run_experiments([(s, g, tmp_path / s.name) for s, g in specs], workers=2)
+    monkeypatch.setattr(run, "run_jobs_in_workers", record)
+    dirs = run.run_experiments([(s, g, tmp_path / s.name) for s, g in specs], workers=2)
     assert [k[1] for k in order] == [1, 1, 0, 0]
     for (spec, _), d in zip(specs, dirs, strict=True):
         shares_fig7 = list(spec.sweep)[0] in (report.MEANDER_KEY, report.GUST_KEY)
@@ -523,7 +523,7 @@ def test_the_combined_report_draws_fig7_once_meandering_and_gusts_are_in(tmp_pat
     """Fig. 7 is drawn as soon as its two experiments' reports are written, while a third
     still flies; REPRODUCTION.md at the end is the one ``write_combined`` gives."""
     from plume_pilot import report
-    from plume_pilot.experiment import runner
+    from plume_pilot.experiment import run
 
     short = SMALL.replace("n_fields: 3", "n_fields: 2")
     texts = {
@@ -545,7 +545,7 @@ def test_the_combined_report_draws_fig7_once_meandering_and_gusts_are_in(tmp_pat
         combined.add(d)
         seen.append((d.name, (out / "fig7_meandering_gusts.png").exists()))
 
-    dirs = runner.run_experiments([(s, g, out / s.name) for s, g in specs], workers=1, on_reported=reported)
+    dirs = run.run_experiments([(s, g, out / s.name) for s, g in specs], workers=1, on_reported=reported)
     # The TI sweep's batches run first (the costliest report), then meandering's and gusts'
     # (in file order); Fig. 7 is drawn once the second of those is in.
     assert seen == [("ti", False), ("meander", False), ("gust", True)]

@@ -15,7 +15,7 @@ import pytest
 from diskfull import full_disk
 from experiment_util import TINY
 
-import plume_pilot.campaign.runner as campaign_runner
+import plume_pilot.campaign.run as campaign_run
 from plume_common import resources
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.store import _FULL_EXTRA, _MEASURES, KINDS, kinds
@@ -78,7 +78,7 @@ def test_campaign_on_a_full_disk_exits_3_naming_the_file(
     def full(*_a: object, **_kw: object) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), where)
 
-    monkeypatch.setattr(campaign_runner, "run_campaign", full)
+    monkeypatch.setattr(campaign_run, "run_campaign", full)
     rc = main(["campaign", str(resources.resolve("campaign/demo.yaml")), "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 3 and "Traceback" not in err
@@ -99,12 +99,12 @@ def test_campaign_stops_at_a_flight_whose_logs_did_not_fit_keeping_the_others(
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(d / "trajectory.csv"))
         return _record_full(flight)
 
-    monkeypatch.setattr(campaign_runner, "fly_full_loop", fly)
-    monkeypatch.setattr(campaign_runner, "fly_ideal", lambda *a, **k: _record_full(None))
+    monkeypatch.setattr(campaign_run, "fly_full_loop", fly)
+    monkeypatch.setattr(campaign_run, "fly_ideal", lambda *a, **k: _record_full(None))
     c = load_campaign(resources.resolve("campaign/demo.yaml"), flights=3)
     out = tmp_path / "D"
     with pytest.raises(OSError) as e:
-        campaign_runner.run_campaign(c, out, workers=1, stream=io.StringIO(), make_report=False)
+        campaign_run.run_campaign(c, out, workers=1, stream=io.StringIO(), make_report=False)
     assert e.value.errno == errno.ENOSPC and "flight 1" in str(e.value)
     assert sorted(p.name for p in (out / "parts").iterdir()) == ["f0000.json"]  # flight 2 never started
     rows = (out / "flights.csv").read_text().splitlines()

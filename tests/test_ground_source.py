@@ -149,8 +149,8 @@ def test_source_height_and_odour_sensor_grid_factors(tmp_path):
     assert fl[1].mission.sensor.time_constants() == (1.0, 5.0) and fl[1].mission.sensor.lag_s == 0.0
     assert not fl[0].mission.sensor.compensates
     # The scenario files it writes load back to the same scenario.
+    from plume_pilot.bundled_sitl import load_scenario
     from plume_pilot.campaign.spec import scenario_yaml
-    from plume_pilot.sitl import load_scenario
 
     y = tmp_path / "s.yaml"
     y.write_text(scenario_yaml(fl[1].scenario))

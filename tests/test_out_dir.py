@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from experiment_util import TINY
 
-import plume_pilot.campaign.runner as campaign_runner
+import plume_pilot.campaign.run as campaign_run
 from plume_common import resources
 from plume_pilot.campaign import load_campaign
 from plume_pilot.campaign.store import CampaignStore
@@ -45,7 +45,7 @@ def flown(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
         calls.append(Path(out))
         return Path(out)
 
-    monkeypatch.setattr(campaign_runner, "run_campaign", fake)
+    monkeypatch.setattr(campaign_run, "run_campaign", fake)
     return calls
 
 

@@ -12,8 +12,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_util import Harness
 
+from sim.sitl.io_loop import TruthWriter
 from sim.sitl.outputs import STATUSTEXT_KEEP
-from sim.sitl.runner import TruthWriter
 
 
 def test_statustext_history_is_bounded_and_keeps_the_newest():

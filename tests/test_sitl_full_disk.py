@@ -16,8 +16,8 @@ import pytest
 from diskfull import full_disk
 
 from plume_pilot.cli import main
+from sim.sitl.io_loop import TruthWriter
 from sim.sitl.process import ROOT
-from sim.sitl.runner import TruthWriter
 
 
 class _Full:

@@ -12,8 +12,8 @@ import pytest
 from sitl_util import scenario
 
 from sim.sitl import SitlAutopilot
+from sim.sitl.io_loop import Runner
 from sim.sitl.link import LinkError, UdpEndpoint, parse_url
-from sim.sitl.runner import Runner
 
 
 @pytest.mark.parametrize(

@@ -313,7 +313,7 @@ def test_bad_arguments_exit_2_without_traceback(args, needle):
 
 
 def test_bundled_scenarios_load():
-    from plume_pilot.sitl import load_scenario
+    from plume_pilot.bundled_sitl import load_scenario
 
     for name in ("default.yaml", "demo.yaml"):
         sc = load_scenario(REPO / "missions" / "sitl" / name)

@@ -12,7 +12,7 @@ import pytest
 from sitl_util import Harness, scenario, write_scenario
 
 from plume_common.dataconf import ConfigError
-from plume_pilot.sitl import load_scenario
+from plume_pilot.bundled_sitl import load_scenario
 from sim.sitl import VehicleParams
 from sim.sitl.kinematics import Kinematics, KinematicState
 from sim.sitl.multicopter import AirAtVehicle, Multicopter, dryden_length_scales_m

@@ -134,7 +134,7 @@ def test_codec_counts_frames_lost_per_sender_by_sequence_number():
 def test_each_lockstep_stretch_without_the_client_is_a_truth_event():
     # The soak counts flights that are not a function of the seed alone: where the SITL ran
     # on at 1x because the client was silent for LOCKSTEP_IDLE_S (a starved pilot).
-    from sim.sitl.runner import LOCKSTEP_LEAD_MS, Runner
+    from sim.sitl.io_loop import LOCKSTEP_LEAD_MS, Runner
 
     h = Harness()
     fake = _Clock()

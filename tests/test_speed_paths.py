@@ -233,8 +233,8 @@ _EVERY_STEP_SITL = (
     sys.executable,
     "-c",
     "import sys\n"
-    "from sim.sitl import runner\n"
-    "runner.Runner._lockstep_must_poll = lambda self, step_us: True\n"
+    "from sim.sitl import io_loop\n"
+    "io_loop.Runner._lockstep_must_poll = lambda self, step_us: True\n"
     "from sim.sitl.cli import main\n"
     "sys.exit(main(sys.argv[1:]))\n",
 )

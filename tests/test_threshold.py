@@ -17,8 +17,8 @@ import pytest
 
 from plume_common import resources
 from plume_pilot import threshold
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.experiment import ExperimentSpec, StartRegion, resolve_groups
-from plume_pilot.sitl import load_scenario
 from sim.config import WorldConfig
 from sim.plume import reference_threshold
 
@@ -76,10 +76,10 @@ def experiment_batch(mp: pytest.MonkeyPatch) -> float:
 
 
 def experiment_snapshot(mp: pytest.MonkeyPatch) -> float:
-    from plume_pilot.experiment import runner
+    from plume_pilot.experiment import run
 
-    mp.setattr(runner, "make_plume", lambda world, ss, duration_s, thr: _raise(thr))
-    return _caught(lambda: runner.velocity_snapshot(_world(), 0, 0))
+    mp.setattr(run, "make_plume", lambda world, ss, duration_s, thr: _raise(thr))
+    return _caught(lambda: run.velocity_snapshot(_world(), 0, 0))
 
 
 def infotaxis_fit(mp: pytest.MonkeyPatch) -> float:
@@ -170,9 +170,9 @@ def bench_infotaxis_step(mp: pytest.MonkeyPatch) -> float:
 
 
 def sitl_world_threshold(mp: pytest.MonkeyPatch) -> float:
-    from plume_pilot import sitl
+    from plume_pilot import bundled_sitl
 
-    return sitl.world_threshold(load_scenario(SCENARIO))
+    return bundled_sitl.world_threshold(load_scenario(SCENARIO))
 
 
 FACES = [

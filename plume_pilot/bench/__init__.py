@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from plume_pilot.bench.experiment import bench_runner, bench_sweep, peak_memory_mb
 from plume_pilot.bench.flight import bench_fly
-from plume_pilot.bench.runner import bench_runner, bench_sweep, peak_memory_mb
 from plume_pilot.bench.sitl import bench_sitl
 
 SECTIONS: tuple[tuple[str, Callable[[], dict]], ...] = (

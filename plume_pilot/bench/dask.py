@@ -77,7 +77,7 @@ def bench_dask(
     if importlib.util.find_spec("distributed") is None:
         return {"skipped": "distributed is not installed (pip install 'plume-pilot[dask]')"}
     from plume_pilot.experiment import warm
-    from plume_pilot.experiment.runner import forget_measurements
+    from plume_pilot.experiment.run import forget_measurements
     from sim import kernels
 
     spec = scaling_spec(n_flights, time_limit_s)
@@ -137,7 +137,7 @@ def bench_campaign_dask(
 
     from plume_common import resources
     from plume_pilot.campaign import load_campaign
-    from plume_pilot.campaign.runner import run_campaign
+    from plume_pilot.campaign.run import run_campaign
 
     campaign = load_campaign(resources.resolve(campaign_file), flights=n_flights)
     res: dict[str, Any] = {"campaign": f"{campaign_file}, {campaign.n_flights} flights", "repeats": repeats}

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from plume_common import resources
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import Mission, load_mission
-from plume_pilot.sitl import load_scenario
 from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle import VehicleError
 from plume_pilot.vehicle.mavlink import MavlinkVehicle

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 
 from plume_common import resources
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.campaign.flights import IdealVehicle
 from plume_pilot.mission import MissionRunner, load_mission
-from plume_pilot.sitl import load_scenario
 from plume_pilot.threshold import mission_in_world
 
 # The pilot's step budget: one navigator step per 1 / step_hz (10 Hz in the mission).

@@ -39,9 +39,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from plume_common import resources
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.flight import FlightResult, fly_mission
 from plume_pilot.mission import Mission, load_mission
-from plume_pilot.sitl import load_scenario
 from plume_pilot.threshold import mission_in_world
 from plume_pilot.vehicle.mavlink import MavlinkVehicle
 from sim.sitl.fuzz import Junk, pilot_templates, sitl_templates, unsigned_commands

@@ -5,7 +5,7 @@
   subprocess, the ideal vehicle, the straight-upwind baseline) and its verdict.
 * :mod:`~plume_pilot.campaign.store`: the results directory (one part per flight, resume,
   flights.csv).
-* :mod:`~plume_pilot.campaign.runner`: the flights in worker processes, a progress line per
+* :mod:`~plume_pilot.campaign.run`: the flights in worker processes, a progress line per
   flight, interruption, :func:`run_campaign`.
 * :mod:`~plume_pilot.campaign.dask`: the same flights as tasks on a Dask cluster's workers.
 * :mod:`~plume_pilot.campaign.report`: summary.json, summary.md and the figures.

@@ -18,11 +18,11 @@ from typing import Any
 from plume_common import dataconf, resources
 from plume_common.dataconf import ConfigError, check_int, check_positive
 from plume_common.sensor_presets import ODOUR_PRESETS
+from plume_pilot.bundled_sitl import belief_reach_error, load_scenario
 from plume_pilot.detector import DetectorParams
 from plume_pilot.mission import Mission, load_mission
 from plume_pilot.navigation import CastVariant, Strategy
 from plume_pilot.running.files import config_hash, jsonable
-from plume_pilot.sitl import belief_reach_error, load_scenario
 from plume_pilot.threshold import mission_in_world
 from sim.sitl.scenario import VEHICLE_MODELS, WIND_SOURCES, Scenario
 from sim.sitl.world import PlumeFrame

@@ -176,7 +176,7 @@ def _cluster(args: argparse.Namespace) -> DaskBackend | str | None:
 
 def run(args: argparse.Namespace) -> int:
     from plume_common.dataconf import ConfigError
-    from plume_pilot.campaign.runner import run_campaign
+    from plume_pilot.campaign.run import run_campaign
 
     campaign = _loaded(args)
     if isinstance(campaign, str):

@@ -9,7 +9,7 @@
 * :mod:`~plume_pilot.experiment.fused`: the same batch in one compiled loop (numba), bit for
   bit; its numba kernels are the subpackage :mod:`~plume_pilot.experiment.kernels`, its kept flights
   :mod:`~plume_pilot.experiment.trajectories`, its warm-up :mod:`~plume_pilot.experiment.warm`.
-* :mod:`~plume_pilot.experiment.runner`: running an experiment's batches with progress,
+* :mod:`~plume_pilot.experiment.run`: running an experiment's batches with progress,
   :func:`run_experiment`; :mod:`~plume_pilot.running.workers` (worker processes and
   interruption, :class:`RunInterrupted`) or
   :mod:`~plume_pilot.running.dask_backend` (a Dask cluster) fly them.
@@ -24,7 +24,7 @@ The command line (``plume-pilot experiment``) lives in ``plume_pilot.cli``; it c
 """
 
 from plume_pilot.experiment.env import FlierEnv, Observation, make_plume, sense
-from plume_pilot.experiment.runner import (
+from plume_pilot.experiment.run import (
     FieldWorld,
     advance,
     build_fields,

@@ -7,6 +7,7 @@ knows where the source is, so arrival is declared from the odour itself: leaving
 plume upwind, re-entering it, and finding its upwind edge where it was (:mod:`.source`).
 """
 
+from plume_pilot.mission.executor import MissionRunner
 from plume_pilot.mission.outcome import MissionEnd, MissionResult, Outcome
 from plume_pilot.mission.rules import (
     PlumeLostRule,
@@ -19,7 +20,6 @@ from plume_pilot.mission.rules import (
     line_hold_velocity,
     transit_velocity,
 )
-from plume_pilot.mission.runner import MissionRunner
 from plume_pilot.mission.sample import SAMPLE_FIELDS, MissionPhase, Sample, sample_values
 from plume_pilot.mission.schema import (
     Action,

@@ -1,6 +1,6 @@
 """The vehicle loop under every mission stage: stepping in vehicle time, the link, the stop
 request, the control, position, battery, geofence and time checks, and commanding through
-the geofence clamp and altitude hold. :class:`plume_pilot.mission.runner.MissionRunner`
+the geofence clamp and altitude hold. :class:`plume_pilot.mission.executor.MissionRunner`
 builds the mission's stages on it."""
 
 from __future__ import annotations

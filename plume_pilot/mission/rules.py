@@ -1,7 +1,7 @@
 """The mission's rules, each small and pure (or holding only its own state), in vehicle
 time: plume lost, geofence clamp and breach, altitude hold, wide cast (arrival and the
 source estimate are :mod:`plume_pilot.mission.source`'s). The runner
-(:mod:`plume_pilot.mission.runner`) wires them to the vehicle."""
+(:mod:`plume_pilot.mission.executor`) wires them to the vehicle."""
 
 from __future__ import annotations
 

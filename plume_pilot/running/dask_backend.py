@@ -5,7 +5,7 @@ experiment's batches here, a campaign's flights through ``plume_pilot.campaign.d
 to the cluster's scheduler as one task; the results come back to this process, which stores
 them exactly as the local pool's (``plume_pilot.experiment.store``), so the outputs are the
 same bytes whichever backend ran them and however many workers there were: a batch's
-result depends only on its seed and fields (``plume_pilot.experiment.runner``), and
+result depends only on its seed and fields (``plume_pilot.experiment.run``), and
 ``flights.csv`` is assembled in batch order.
 
 Failures: a worker lost mid-run (killed, its machine gone) loses only the batches it was

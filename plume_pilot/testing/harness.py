@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from plume_common import resources
+from plume_pilot.bundled_sitl import load_scenario
 from plume_pilot.flight import fly_mission
 from plume_pilot.mission import Mission, MissionResult, MissionRunner, load_mission
-from plume_pilot.sitl import load_scenario
 from plume_pilot.threshold import mission_in_world, world_threshold
 from plume_pilot.vehicle import Vehicle
 from plume_pilot.vehicle.mavlink import MavlinkVehicle

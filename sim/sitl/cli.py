@@ -19,7 +19,7 @@ from plume_common import resources
 from plume_common.cli import BUNDLED, HelpFormatter
 
 if TYPE_CHECKING:
-    from sim.sitl.runner import Runner, TruthWriter
+    from sim.sitl.io_loop import Runner, TruthWriter
 
 # Where the SITL sends MAVLink unless told (PX4 SITL's offboard port).
 DEFAULT_URL = "udpout:127.0.0.1:14540"
@@ -201,7 +201,7 @@ def _links(args: argparse.Namespace) -> tuple[bytes | None, list[str], tuple[str
 def _truth(args: argparse.Namespace, prog: str) -> tuple[TextIO | None, TruthWriter | None]:
     """The ``--truth`` file, opened, and its writer (None, None without it); a write that
     fails later is said once and stops the truth, not the simulation."""
-    from sim.sitl.runner import TruthWriter
+    from sim.sitl.io_loop import TruthWriter
 
     if not args.truth:
         return None, None

@@ -2,7 +2,7 @@
 (``python -m sim.sitl``, ``plume-pilot sitl``) and the pilot's faces that fly in it.
 
 Loads the scenario YAML strictly (``plume_common.dataconf``) into ``sim.sitl.Scenario`` and
-builds the ``SitlAutopilot`` core on ``sim.sitl.runner.Runner`` (MAVLink 2 over UDP).
+builds the ``SitlAutopilot`` core on ``sim.sitl.io_loop.Runner`` (MAVLink 2 over UDP).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from plume_common.dataconf import load
 from sim.plume import reference_threshold
 from sim.sitl.anemometer import AnemometerPort
 from sim.sitl.autopilot import SitlAutopilot
-from sim.sitl.runner import Runner
+from sim.sitl.io_loop import Runner
 from sim.sitl.scenario import Scenario
 
 

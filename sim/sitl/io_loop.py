@@ -1,4 +1,4 @@
-"""I/O runner: puts an ``SitlAutopilot`` on UDP endpoints and drives its sim clock.
+"""The I/O loop (``Runner``): puts an ``SitlAutopilot`` on UDP endpoints and drives its sim clock.
 
 Clock modes (all timing rules stay in sim time; only *how fast* sim time passes changes):
 

@@ -202,7 +202,7 @@ def bench_sweep(
     the concentration backend (``sim.kernels``) of this run and its forked workers. With
     ``repeats`` > 1 the sweep runs that many times and the medians are reported beside each
     run's figures: on a shared machine one run's wall time moves by 10 % from run to run."""
-    from plume_pilot.experiment.runner import forget_measurements
+    from plume_pilot.experiment.run import forget_measurements
 
     was = kernels.backend()
     if kernel is not None:

@@ -1,4 +1,4 @@
-"""The I/O runner's clock in speed mode, on an injected clock (no sockets, no wall time):
+"""The I/O loop's clock in speed mode, on an injected clock (no sockets, no wall time):
 sim time follows SPEED x the clock, and after a stall the lag beyond 0.1 s of sim time is
 dropped instead of being run off in a burst the client could not answer."""
 
@@ -8,7 +8,7 @@ import pytest
 from sitl_util import scenario
 
 from sim.sitl import SitlAutopilot
-from sim.sitl.runner import Runner
+from sim.sitl.io_loop import Runner
 
 
 class FakeClock:
