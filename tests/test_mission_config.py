@@ -151,8 +151,11 @@ def test_bad_port_and_unusable_log_dir_are_bad_input(tmp_path, capsys):
 
 
 def test_threshold_left_to_the_world_is_refused_until_filled():
-    from plume_pilot.mission import MissionRunner, check_flyable, fill_threshold
+    from plume_pilot.mission import MissionRunner, check_flyable
+    from plume_pilot.threshold import mission_in_world, world_threshold
     from plume_pilot.vehicle.fake import FakeVehicle
+    from sim.config import WorldConfig
+    from sim.plume import PlumeParams
 
     demo = load_mission(MISSIONS / "demo.yaml")
     assert demo.sensor.threshold is None
@@ -163,12 +166,14 @@ def test_threshold_left_to_the_world_is_refused_until_filled():
         with pytest.raises(ConfigError) as e:
             refuse()
         assert e.value.key == "sensor.threshold" and "sensor.threshold" in str(e.value)
-    filled = fill_threshold(demo, 0.0635)
-    assert filled.sensor.threshold == 0.0635 and filled.strategy == demo.strategy
+    world = WorldConfig(plume=PlumeParams(emission_rate_per_s=2.0))  # C* twice the example's
+    filled = mission_in_world(demo, world)
+    assert filled.sensor.threshold == world_threshold(world) > 0 and filled.strategy == demo.strategy
     check_flyable(filled)
     # A mission that states its sensor's threshold keeps it.
     example = load_mission(MISSIONS / "example.yaml")
-    assert fill_threshold(example, 1.0).sensor.threshold == example.sensor.threshold == 0.0635
+    assert world_threshold(world) != example.sensor.threshold  # else keeping it shows nothing
+    assert mission_in_world(example, world).sensor.threshold == example.sensor.threshold == 0.0635
 
 
 def test_strategy_embeds_the_navigators_parameters():

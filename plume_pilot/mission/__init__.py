@@ -37,7 +37,6 @@ from plume_pilot.mission.schema import (
     Transit,
     WideCastConfig,
     check_flyable,
-    fill_threshold,
     load_mission,
     mission_from_dict,
 )
@@ -87,7 +86,6 @@ __all__ = [
     "arming_retryable",
     "check_flyable",
     "clamp_to_geofence",
-    "fill_threshold",
     "geofence_breached",
     "geofence_distance_m",
     "leash_velocity",

@@ -3,7 +3,6 @@ YAML by :mod:`plume_common.dataconf` (unknown keys and bad values name file, key
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -350,7 +349,7 @@ class Mission:
     takeoff_altitude_m: float = 2.0
     search_altitude_m: float = 2.0
     transit: Transit | None = None
-    # The odour sensor: detection threshold (None: the world's, see fill_threshold),
+    # The odour sensor: detection threshold (None: the world's, filled by plume_pilot.threshold),
     # freshness, hit count and its response (lag_s, or preset / rise_s / decay_s), which the
     # detector compensates.
     sensor: DetectorParams = field(default_factory=DetectorParams)
@@ -419,18 +418,12 @@ def _check_strategy_keys(m: Mission, source: str) -> Mission:
     return m
 
 
-def fill_threshold(mission: Mission, threshold: float) -> Mission:
-    """``mission`` with the world's detection threshold where ``sensor.threshold`` was left
-    unset; a mission that states its sensor's threshold keeps it."""
-    return dataclasses.replace(mission, sensor=mission.sensor.with_threshold(threshold))
-
-
 def check_flyable(mission: Mission) -> None:
     """Refuse a mission that cannot be flown as it is (before connecting): today, one whose
     detection threshold was left to a world that nobody filled in."""
     if mission.sensor.threshold is None:
         raise ConfigError(
             "not set: give the odour sensor's calibrated detection level (or, in a "
-            "simulation, fill in the world's with fill_threshold)",
+            "simulation, fill in the world's with plume_pilot.threshold.mission_in_world)",
             key="sensor.threshold",
         )
