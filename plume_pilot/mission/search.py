@@ -85,12 +85,13 @@ class PlumeSearch:
         t = tel.t_s
         before = self.arrival.phase
         peak, detected = self.sense(tel, t_prev_s)
-        assert tel.position_ned_m is not None  # fly_step ends the mission without a position
-        pos = (tel.position_ned_m[0], tel.position_ned_m[1])
+        ned = tel.position_ned_m
+        assert ned is not None  # fly_step ends the mission without a position
+        pos = (ned[0], ned[1])
         vn, ve = self.navigate(t, self.in_odour_now, wind, pos)
         if detected:
             assert peak is not None  # a detection has a reading
-            self._on_detection(tel, peak)
+            self._on_detection(t, ned, peak)
             self._line_anchor = pos
         s = self.mission.strategy
         if s.line_hold_gain_per_s > 0 and self._line_anchor is not None and self.nav_phase in _UPWIND:
@@ -191,19 +192,18 @@ class PlumeSearch:
             # The phase change (to the flight to the estimate) is reported by step().
             self.arrival.declare(t_s, f"belief entropy {s_bits:.2f} bits <= max_entropy_bits {limit:g}")
 
-    def _on_detection(self, tel: Telemetry, peak: float) -> None:
+    def _on_detection(self, t_s: float, ned_m: tuple[float, float, float], peak: float) -> None:
         if self.peak_odour is None or peak > self.peak_odour:
-            self.peak_odour, self.peak_odour_ned_m = float(peak), tel.position_ned_m
+            self.peak_odour, self.peak_odour_ned_m = float(peak), ned_m
         # The arrival rule locates odour: it hears of a detection only while the sensor is in
         # odour now, with the concentration it is in (a slow sensor's decay inverted:
         # OdourDetector.present), not of a slow sensor's tail metres on.
         if self.in_odour_now:
-            assert tel.position_ned_m is not None  # fly_step ends the mission without a position
             here = float(self.detector.present[0])
-            self.arrival.on_detection(tel.t_s, (tel.position_ned_m[0], tel.position_ned_m[1]), here)
+            self.arrival.on_detection(t_s, (ned_m[0], ned_m[1]), here)
         if self.t_first_detection_s is None:
-            self.t_first_detection_s = tel.t_s
-        self.t_last_detection_s = tel.t_s
+            self.t_first_detection_s = t_s
+        self.t_last_detection_s = t_s
         if self.plume_lost.reacquired():
             self.event("plume re-acquired")
 
