@@ -3,7 +3,7 @@
 ``SitlAutopilot.handle(msg)`` takes one decoded MAVLink message, ``SitlAutopilot.step(dt_s)``
 advances the vehicle, the world, the timers and the telemetry schedule by ``dt_s`` of sim
 time, and ``take_outbox()`` returns the messages to send. No sockets, no wall clock, no
-global randomness: the I/O runner (``sim.sitl.io_loop``) wraps it, tests step it directly.
+global randomness: the I/O loop (``sim.sitl.io_loop``) wraps it, tests step it directly.
 
 This class only wires the parts together and keeps their order within a step:
 
