@@ -55,7 +55,15 @@ from types import SimpleNamespace
 import numpy as np
 
 from plume_pilot.infotaxis_model import InfotaxisParams
-from plume_pilot.navigation import Navigator, NavigatorParams, NavOutput, Phase, Strategy, _uniform
+from plume_pilot.navigation import (
+    Navigator,
+    NavigatorParams,
+    NavOutput,
+    Phase,
+    Strategy,
+    _uniform,
+    step_inputs,
+)
 
 # Moves in the wind frame (du, dw): upwind, downwind, left, right.
 _MOVES = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -245,13 +253,7 @@ class InfotaxisNavigator:
     ) -> NavOutput:
         """Advance to ``t_s`` with this step's detections (N,) and local wind (N, 2); the
         position (N, 2), if given, replaces the dead-reckoned one."""
-        det = np.asarray(detected, dtype=bool).reshape(-1)
-        wind = np.asarray(wind_m_s, dtype=float).reshape(-1, 2)
-        if det.size != self.n or wind.shape[0] != self.n:
-            raise ValueError(f"expected {self.n} fliers, got detected {det.shape}, wind {wind.shape}")
-        if self.t_prev_s is not None and t_s < self.t_prev_s:
-            raise ValueError(f"time went backwards: {t_s} < {self.t_prev_s}")
-        dt = 0.0 if self.t_prev_s is None else t_s - self.t_prev_s
+        det, wind, dt = step_inputs(self.n, self.t_prev_s, t_s, detected, wind_m_s)
         self.pos += self.vel * dt
         if position_m is not None:
             self.pos = np.asarray(position_m, dtype=float).reshape(-1, 2).copy()

@@ -261,6 +261,20 @@ def leg_duration_s(params: NavigatorParams, base_s: np.ndarray, leg_index: np.nd
     return np.maximum(out, 1e-9)
 
 
+def step_inputs(
+    n: int, t_prev_s: float | None, t_s: float, detected: np.ndarray, wind_m_s: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """A navigator step's detections (n,) and wind (n, 2) as arrays, and its dt (0 on the
+    first step); ValueError for the wrong number of fliers or a time that went backwards."""
+    det = np.asarray(detected, dtype=bool).reshape(-1)
+    wind = np.asarray(wind_m_s, dtype=float).reshape(-1, 2)
+    if det.size != n or wind.shape[0] != n:
+        raise ValueError(f"expected {n} fliers, got detected {det.shape}, wind {wind.shape}")
+    if t_prev_s is not None and t_s < t_prev_s:
+        raise ValueError(f"time went backwards: {t_s} < {t_prev_s}")
+    return det, wind, 0.0 if t_prev_s is None else t_s - t_prev_s
+
+
 @dataclass(frozen=True)
 class NavOutput:
     """Commanded ground velocity, m/s, shape (N, 2), in the frame of the wind input; and
@@ -290,13 +304,7 @@ class Navigator:
     def step(self, t_s: float, detected: np.ndarray, wind_m_s: np.ndarray) -> NavOutput:
         """Advance to time ``t_s`` with this step's detections (N,) and local wind (N, 2)."""
         st, p = self.state, self.params
-        det = np.asarray(detected, dtype=bool).reshape(-1)
-        wind = np.asarray(wind_m_s, dtype=float).reshape(-1, 2)
-        if det.size != self.n or wind.shape[0] != self.n:
-            raise ValueError(f"expected {self.n} fliers, got detected {det.shape}, wind {wind.shape}")
-        if st.t_prev_s is not None and t_s < st.t_prev_s:
-            raise ValueError(f"time went backwards: {t_s} < {st.t_prev_s}")
-        dt = 0.0 if st.t_prev_s is None else t_s - st.t_prev_s
+        det, wind, dt = step_inputs(self.n, st.t_prev_s, t_s, detected, wind_m_s)
 
         # What was flown during the interval just ended: casting time, and casts and legs
         # that have now lasted the counting resolution.
