@@ -30,7 +30,22 @@ from plume_pilot.vehicle.mavlink.clock import HostClock  # noqa: E402
 _log = logging.getLogger("plume_pilot.vehicle")
 
 
-class Link:
+class TlogHolder:
+    """What a link tells of its tlog (``_tlog``, None until it is opened)."""
+
+    _tlog: Tlog | None
+
+    @property
+    def log_error(self) -> OSError | None:
+        """Why the tlog stopped (None: it has not)."""
+        return None if self._tlog is None else self._tlog.error
+
+    @property
+    def log_name(self) -> str:
+        return "" if self._tlog is None else self._tlog.name
+
+
+class Link(TlogHolder):
     """One MAVLink connection and its tlog. ``send`` and the tlog share one lock, so frames
     from the receiver, the stream and the commands never interleave."""
 
@@ -109,15 +124,6 @@ class Link:
             return None
 
     # ------------------------------------------------------------------ tlog
-    @property
-    def log_error(self) -> OSError | None:
-        """Why the tlog stopped (None: it has not)."""
-        return None if self._tlog is None else self._tlog.error
-
-    @property
-    def log_name(self) -> str:
-        return "" if self._tlog is None else self._tlog.name
-
     def log_received(self, msg) -> None:
         with self.tx:
             if self._tlog is not None:
@@ -272,18 +278,16 @@ def _reset_parser(mav) -> None:
     mav.have_prefix_error = False
 
 
-class Receiver:
-    """The receiver thread: every valid message goes to ``on_message(msg, mono)`` (which
-    also logs it, after handling it). One odd
-    frame (or a bug in handling it) never kills it; errors are counted."""
+class GuardedLoop:
+    """A daemon thread that runs ``_run`` until ``closed`` is set. An exception out of
+    ``_run`` (one odd frame, or a bug in handling it) never kills the thread: it is counted
+    (``errors``, ``last_error``) and ``_run`` starts again."""
 
-    def __init__(
-        self, link: Link, on_message: Callable[[object, float], None], closed: threading.Event
-    ) -> None:
-        self.link, self.on_message, self.closed = link, on_message, closed
+    def __init__(self, name: str, closed: threading.Event) -> None:
+        self.closed = closed
         self.errors = 0
         self.last_error = ""
-        self.thread = threading.Thread(target=self._loop, name="mavlink-rx", daemon=True)
+        self.thread = threading.Thread(target=self._loop, name=name, daemon=True)
 
     def start(self) -> None:
         self.thread.start()
@@ -292,10 +296,24 @@ class Receiver:
         while not self.closed.is_set():
             try:
                 self._run()
-            except Exception as e:  # never let one odd frame kill the receiver
+            except Exception as e:  # keep the thread going whatever happens
                 self.errors += 1
                 self.last_error = repr(e)
                 self.closed.wait(0.001)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+
+class Receiver(GuardedLoop):
+    """The receiver thread: every valid message goes to ``on_message(msg, mono)`` (which
+    also logs it, after handling it)."""
+
+    def __init__(
+        self, link: Link, on_message: Callable[[object, float], None], closed: threading.Event
+    ) -> None:
+        super().__init__("mavlink-rx", closed)
+        self.link, self.on_message = link, on_message
 
     def _run(self) -> None:
         while not self.closed.is_set():

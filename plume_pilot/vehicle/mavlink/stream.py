@@ -24,13 +24,13 @@ import threading
 
 from plume_pilot.vehicle.mavlink.clock import HostClock, VehicleClock
 from plume_pilot.vehicle.mavlink.decode import VehicleState, mavlink
-from plume_pilot.vehicle.mavlink.link import Link
+from plume_pilot.vehicle.mavlink.link import GuardedLoop, Link
 
 # Velocity-only setpoint: ignore position, acceleration, yaw, yaw rate.
 VELOCITY_ONLY_MASK = 0b0000_1101_1100_0111
 
 
-class SetpointStream:
+class SetpointStream(GuardedLoop):
     """Owns the setpoint and the stream thread. ``lock`` is the backend's state lock."""
 
     def __init__(
@@ -44,21 +44,19 @@ class SetpointStream:
         lock: threading.RLock,
         closed: threading.Event,
     ) -> None:
+        super().__init__("setpoint-stream", closed)
         self.rate_hz = rate_hz
         self.link, self.state, self.vclock, self.host = link, state, vclock, host
-        self.lock, self.closed = lock, closed
+        self.lock = lock
         self.streaming = False
         self.setpoint = (0.0, 0.0, 0.0)
         self.last_sp_mono = -math.inf
         self.last_sp_stamp = -math.inf
         # Vehicle times of the setpoints sent, one list per continuous stream session.
         self.sessions: list[list[float]] = []
-        self.errors = 0
-        self.last_error = ""
         # Lockstep: the vehicle-time periods (setpoint, heartbeat) last sent in.
         self._sp_slot = -math.inf
         self._hb_slot = -math.inf
-        self.thread = threading.Thread(target=self._loop, name="setpoint-stream", daemon=True)
 
     def set(self, north_m_s: float, east_m_s: float, down_m_s: float) -> None:
         with self.lock:
@@ -139,18 +137,6 @@ class SetpointStream:
             0,
             0,
         )
-
-    def start(self) -> None:
-        self.thread.start()
-
-    def _loop(self) -> None:
-        while not self.closed.is_set():
-            try:
-                self._run()
-            except Exception as e:  # keep streaming whatever happens
-                self.errors += 1
-                self.last_error = repr(e)
-                self.closed.wait(0.001)
 
     def _run(self) -> None:
         last_hb = -math.inf

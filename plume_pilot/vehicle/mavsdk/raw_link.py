@@ -25,13 +25,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from plume_common.mavlink_frames import parse_frames  # noqa: E402
 from plume_pilot.vehicle.base import ConnectTimeout  # noqa: E402
 from plume_pilot.vehicle.mavlink.clock import HostClock  # noqa: E402
-from plume_pilot.vehicle.mavlink.link import Tlog  # noqa: E402
+from plume_pilot.vehicle.mavlink.link import Tlog, TlogHolder  # noqa: E402
 
 RAW_URL = "raw://"  # libmavsdk's connection for bytes its caller moves
 _POLL_S = 0.1  # how soon the receiver sees close()
 
 
-class RawLink:
+class RawLink(TlogHolder):
     """The socket of ``url`` (pymavlink's form) between libmavsdk and the autopilot, with
     the tlog of both directions. Counters: ``rx_datagrams``, ``rx_frames`` (valid, logged),
     ``rx_bad_frames``, ``tx_frames``, ``tx_errors``."""
@@ -55,14 +55,6 @@ class RawLink:
             "tx_frames": 0,
             "tx_errors": 0,
         }
-
-    @property
-    def log_error(self) -> OSError | None:
-        return None if self._tlog is None else self._tlog.error
-
-    @property
-    def log_name(self) -> str:
-        return "" if self._tlog is None else self._tlog.name
 
     def open(self) -> None:
         """Open the socket and the tlog (before libmavsdk gets its ``raw://`` connection)."""
