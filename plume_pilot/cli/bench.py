@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from plume_common import resources
-from plume_pilot.cli.common import BUNDLED, HelpFormatter
+from plume_pilot.cli.common import BUNDLED, HelpFormatter, cli_error
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -175,7 +175,7 @@ def _counts_ok(args: argparse.Namespace, names: tuple[str, ...]) -> bool:
     """Whether every count option in ``names`` is >= 1 (else the error, named, on stderr)."""
     for name in names:
         if getattr(args, name) < 1:
-            print(f"plume-pilot bench: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+            cli_error("bench", f"--{name.replace('_', '-')} must be >= 1")
             return False
     return True
 
@@ -273,8 +273,7 @@ def _run_runner_and_sweep(args: argparse.Namespace, out: Any) -> int:
             walls[k] = res.get("median sweep wall time (s)", res.get("sweep wall time (s)"))
             _print_section(f"full paper sweep, {k} kernel", res, out)
     except ConfigError as e:
-        print(f"plume-pilot bench: error: {e}", file=sys.stderr)
-        return 2
+        return cli_error("bench", str(e))
     if len(walls) > 1:
         _print_section(
             "full paper sweep: compiled vs numpy reference",
@@ -334,8 +333,7 @@ def _run_soak(args: argparse.Namespace) -> int:
             max_mission_time_s=args.soak_max_time,
         )
     except ValueError as e:
-        print(f"plume-pilot bench: error: {e}", file=sys.stderr)
-        return 2
+        return cli_error("bench", str(e))
     out = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="plume-soak-"))
     print(f"soak: results in {out}/soak.json and {out}/flights.csv", flush=True)
     res = run_soak(cfg, out, progress=lambda line: print(line, flush=True))

@@ -4,13 +4,14 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from plume_common import resources
-from plume_pilot.cli.common import BUNDLED, HelpFormatter
+from plume_pilot.cli.common import BUNDLED, HelpFormatter, cli_error
 
 if TYPE_CHECKING:  # the campaign package loads only when a campaign runs
     from plume_pilot.campaign.spec import Campaign
@@ -79,9 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _error(text: str) -> int:
-    print(f"plume-pilot campaign: error: {text}", file=sys.stderr)
-    return 2
+_error = functools.partial(cli_error, "campaign")
 
 
 def _checked(args: argparse.Namespace) -> str | None:
@@ -206,13 +205,11 @@ def run(args: argparse.Namespace) -> int:
         return _error(str(e))
     except OSError as e:
         # A file that could not be written (disk full): not bad input; what finished is kept.
-        print(
-            f"plume-pilot campaign: error: {e.filename or out}: {e.strerror or e}: the finished "
-            f"flights in {out} were kept; free some space, then the same command with --resume "
-            "completes the campaign",
-            file=sys.stderr,
+        return _error(
+            f"{e.filename or out}: {e.strerror or e}: the finished flights in {out} were kept; "
+            "free some space, then the same command with --resume completes the campaign",
+            3,
         )
-        return 3
     finally:
         if backend is not None:
             backend.close()

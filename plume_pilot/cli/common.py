@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import errno
 import math
+import sys
 
 # The faces import these from here; the SITL's command line (python -m sim.sitl) shares them.
 from plume_common.cli import BUNDLED, HelpFormatter  # noqa: F401
@@ -15,6 +16,13 @@ from plume_common.cli import BUNDLED, HelpFormatter  # noqa: F401
 # A write that failed for want of space (disk full, quota): not bad input; exit 3, and what
 # was finished is kept.
 DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+
+
+def cli_error(command: str, text: str, code: int = 2) -> int:
+    """Say on stderr what stopped ``plume-pilot <command>``; returns its exit code (2: bad
+    input; 3: a write that failed, what was finished kept)."""
+    print(f"plume-pilot {command}: error: {text}", file=sys.stderr)
+    return code
 
 
 def end_action_text(action: str | None) -> str:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from plume_common import resources
-from plume_pilot.cli.common import HelpFormatter, end_action_text, nonnegative_int, positive_float
+from plume_pilot.cli.common import HelpFormatter, cli_error, end_action_text, nonnegative_int, positive_float
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,11 +52,7 @@ def run(args: argparse.Namespace) -> int:
         try:  # before starting anything: an unusable --out is bad input
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as e:
-            print(
-                f"plume-pilot demo: error: --out {out_dir}: cannot create the directory ({e.strerror or e})",
-                file=sys.stderr,
-            )
-            return 2
+            return cli_error("demo", f"--out {out_dir}: cannot create the directory ({e.strerror or e})")
     try:
         r = run_demo(
             resources.resolve(args.mission),
@@ -70,8 +66,7 @@ def run(args: argparse.Namespace) -> int:
             on_sitl_exit=lambda text: (sys.stderr.write(f"plume-pilot demo: {text}\n"), sys.stderr.flush()),
         )
     except ConfigError as e:
-        print(f"plume-pilot demo: error: {e}", file=sys.stderr)
-        return 2
+        return cli_error("demo", str(e))
     except SitlExited:
         return 3  # on_sitl_exit said why, with the SITL's log
     except VehicleError as e:

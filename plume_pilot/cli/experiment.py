@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from plume_common import resources
-from plume_pilot.cli.common import BUNDLED, DISK_FULL, HelpFormatter
+from plume_pilot.cli.common import BUNDLED, DISK_FULL, HelpFormatter, cli_error
 
 if TYPE_CHECKING:  # the Dask backend loads only with --scheduler
     from plume_pilot.running.dask_backend import DaskBackend
@@ -59,9 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _error(msg: str) -> int:
-    print(f"plume-pilot experiment: error: {msg}", file=sys.stderr)
-    return 2
+_error = functools.partial(cli_error, "experiment")
 
 
 def _checked(args: argparse.Namespace) -> list | int:
@@ -200,14 +199,11 @@ def _run_files(
 
 def _os_failure(e: OSError, d: Path, out: Path, plume_stats: bool) -> int:
     if e.errno in DISK_FULL and plume_stats:
-        print(f"plume-pilot experiment: error: {e.filename or d}: {e.strerror}", file=sys.stderr)
-        return 3
+        return _error(f"{e.filename or d}: {e.strerror}", 3)
     if e.errno in DISK_FULL:  # not bad input: what was finished is kept, resume completes it
-        print(
-            f"plume-pilot experiment: error: {e.filename or d}: {e.strerror}: the finished "
-            f"batches in {d} were kept; free some space, then the same command with --resume "
-            "completes the run",
-            file=sys.stderr,
+        return _error(
+            f"{e.filename or d}: {e.strerror}: the finished batches in {d} were kept; free some "
+            "space, then the same command with --resume completes the run",
+            3,
         )
-        return 3
     return _error(f"{out}: {e.strerror or e}")

@@ -16,6 +16,7 @@ in place of the autopilot's WIND_COV / WIND.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import sys
@@ -24,7 +25,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from plume_pilot.cli.common import BUNDLED, HelpFormatter, end_action_text, positive_float
+from plume_pilot.cli.common import BUNDLED, HelpFormatter, cli_error, end_action_text, positive_float
 from plume_pilot.vehicle import DEFAULT_CONNECT, Vehicle
 
 if TYPE_CHECKING:
@@ -139,9 +140,7 @@ def _register_sensors(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _error(msg: str) -> int:
-    print(f"plume-pilot fly: error: {msg}", file=sys.stderr)
-    return 2
+_error = functools.partial(cli_error, "fly")
 
 
 def _inputs(args: argparse.Namespace) -> tuple | int:
@@ -304,11 +303,8 @@ def _reported(res: FlightResult, log_dir: Path, sensors: tuple) -> int:
             )
     if res.log_errors:  # disk full: the flight ended (held) or was over; its record is not whole
         said = "summary.json written" if res.summary_written else "summary.json could not be written either"
-        print(
-            f"plume-pilot fly: error: logs in {log_dir} incomplete ({'; '.join(res.log_errors)}); {said}",
-            file=sys.stderr,
-        )
-        return 3 if o.exit_code in (0, 1) else o.exit_code
+        text = f"logs in {log_dir} incomplete ({'; '.join(res.log_errors)}); {said}"
+        return _error(text, 3 if o.exit_code in (0, 1) else o.exit_code)
     return o.exit_code
 
 
