@@ -157,6 +157,12 @@ def free_udp_port() -> socket.socket:
     return s
 
 
+def free_udp_port_number() -> int:
+    """A loopback UDP port free now, for a process that binds it itself."""
+    with free_udp_port() as s:
+        return s.getsockname()[1]
+
+
 def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
     p = tmp_path / name
     p.write_text(text)
@@ -165,6 +171,10 @@ def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Pa
 
 def sitl_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "sitl", *args]
+
+
+def fly_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "plume_pilot.cli", "fly", *args]
 
 
 class UdpClient:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from sitl_util import fly_cmd, free_udp_port_number
 
 from plume_common import resources
 from plume_common.signing import parse_signing_key
@@ -51,12 +52,6 @@ def test_a_stop_is_reported_by_what_asked_for_it(tmp_path: Path, cause: str) -> 
     assert json.loads((tmp_path / "summary.json").read_text())["reason"] == res.summary["reason"]
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _wait_bound(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
     """Until the pilot listens on ``port`` (its signal handlers are in place by then)."""
     deadline = time.monotonic() + timeout_s
@@ -77,20 +72,9 @@ def _wait_bound(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> N
     "sig,text", [(signal.SIGTERM, "interrupted (SIGTERM)"), (signal.SIGINT, "interrupted")]
 )
 def test_signal_while_connecting_exits_130_naming_it(tmp_path: Path, sig: int, text: str) -> None:
-    port = _free_port()
+    port = free_udp_port_number()
     p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "plume_pilot.cli",
-            "fly",
-            "--connect",
-            f"udpin:127.0.0.1:{port}",
-            "--timeout",
-            "60",
-            "--log",
-            str(tmp_path / "log"),
-        ],
+        fly_cmd("--connect", f"udpin:127.0.0.1:{port}", "--timeout", "60", "--log", str(tmp_path / "log")),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -118,21 +102,12 @@ def test_sigterm_in_flight_holds_and_names_sigterm(tmp_path: Path) -> None:
     mission["sensor"] = {"threshold": world_threshold(load_scenario(sp))}
     mp = tmp_path / "mission.yaml"
     mp.write_text(yaml.safe_dump(mission))
-    port = _free_port()
+    port = free_udp_port_number()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     fly_p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "plume_pilot.cli",
-            "fly",
-            "--connect",
-            f"udpin://127.0.0.1:{port}",
-            "--mission",
-            str(mp),
-            "--log",
-            str(tmp_path / "log"),
-        ],
+        fly_cmd(
+            "--connect", f"udpin://127.0.0.1:{port}", "--mission", str(mp), "--log", str(tmp_path / "log")
+        ),
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,

@@ -14,13 +14,12 @@ import math
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 from pymavlink import mavutil
-from sitl_util import assert_resumed_after_link_drop, ev
+from sitl_util import assert_resumed_after_link_drop, ev, fly_cmd
 
 from plume_common import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
@@ -324,19 +323,7 @@ def test_ctrl_c_cli(sitl_factory, tmp_path, sig):
     sitl = sitl_factory(sp, duration_s=DURATION_S)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     fly_p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "plume_pilot.cli",
-            "fly",
-            "--connect",
-            sitl.url,
-            "--lockstep",
-            "--mission",
-            str(mp),
-            "--log",
-            str(tmp_path / "log"),
-        ],
+        fly_cmd("--connect", sitl.url, "--lockstep", "--mission", str(mp), "--log", str(tmp_path / "log")),
         stderr=subprocess.PIPE,
         stdout=subprocess.PIPE,
         text=True,

@@ -17,6 +17,7 @@ import socket
 from pathlib import Path
 
 import pytest
+from sitl_util import free_udp_port_number
 from test_fly_sitl import write_files
 
 from plume_pilot.cli import main
@@ -172,14 +173,8 @@ def test_serial_wind_lines_on_a_pty() -> None:
 
 
 # ---------------------------------------------------------------- against the SITL
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _fly_cli(sitl_factory, tmp: Path, scenario: dict, mission: dict) -> tuple[int, str, dict, list, dict]:
-    port = _free_port()
+    port = free_udp_port_number()
     sp, mp = write_files(tmp, scenario, mission)
     sitl = sitl_factory(sp, duration_s=120.0, anemometer=f"udp:127.0.0.1:{port}")
     log = tmp / "log"
