@@ -4,10 +4,11 @@ plume upwind means the source was passed. Lockstep vehicle time, no wall clock."
 
 from __future__ import annotations
 
+import functools
 import math
 
-import numpy as np
 import pytest
+from toy_plume import ConePlume
 
 from plume_pilot.mission import (
     Arrival,
@@ -34,29 +35,9 @@ def plume_xy(ned):
     return SRC[0] - ned[0], ned[1] - SRC[1]
 
 
-class Plume:
-    """Odour only downwind of ``x_start_m`` (x = 0 is the source), Gaussian across the wind,
-    weaker downwind, intermittent in seeded blocks of ``block_s``."""
-
-    def __init__(self, x_start_m=0.0, amp=10.0, seed=0, p_on=0.7, block_s=0.3, off_after_s=None):
-        self.x_start_m, self.amp, self.p_on, self.block_s = x_start_m, amp, p_on, block_s
-        self.off_after_s = off_after_s
-        self.rng = np.random.default_rng(seed)
-        self._on: dict[int, bool] = {}
-
-    def __call__(self, t, ned):
-        if self.off_after_s is not None and t >= self.off_after_s:
-            return 0.0
-        x, y = plume_xy(ned)
-        if x < self.x_start_m:
-            return 0.0
-        k = int(t / self.block_s)
-        if k not in self._on:
-            self._on[k] = bool(self.rng.random() < self.p_on)
-        if not self._on[k]:
-            return 0.0
-        sig = 0.3 + 0.1 * x
-        return self.amp / (1.0 + x) * math.exp(-y * y / (2 * sig * sig))
+# Odour only downwind of ``x_start_m`` (x = 0 is the source; 0 by default), narrower than
+# the other tests' cone.
+Plume = functools.partial(ConePlume, SRC, WIND, p_on=0.7, x_start_m=0.0, sigma0_m=0.3, sigma_per_m=0.1)
 
 
 class Lagged:

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from toy_plume import ConePlume
 
 from plume_pilot.mission import (
     Action,
@@ -23,32 +24,6 @@ from plume_pilot.vehicle.base import Mode
 from plume_pilot.vehicle.fake import FakeFaults, FakeVehicle
 
 WIND = (-1.0, 0.0)  # air moving south: the plume trails south of the source
-
-
-class ConePlume:
-    """Intermittent Gaussian plume from ``src`` (n, e) along the wind; blocks of
-    ``block_s`` are on with probability ``p_on`` (seeded)."""
-
-    def __init__(self, src=(20.0, 0.0), wind=WIND, seed=0, amp=10.0, block_s=0.3, p_on=0.6):
-        self.src, self.wind = src, wind
-        self.rng = np.random.default_rng(seed)
-        self.block_s, self.p_on, self.amp = block_s, p_on, amp
-        self._on: dict[int, bool] = {}
-
-    def __call__(self, t, ned):
-        w = math.hypot(*self.wind)
-        ux, uy = self.wind[0] / w, self.wind[1] / w
-        dn, de = ned[0] - self.src[0], ned[1] - self.src[1]
-        x, y = dn * ux + de * uy, -dn * uy + de * ux
-        if x < -0.5:
-            return 0.0
-        k = int(t / self.block_s)
-        if k not in self._on:
-            self._on[k] = bool(self.rng.random() < self.p_on)
-        if not self._on[k]:
-            return 0.0
-        sig = 0.5 + 0.15 * max(x, 0.0)
-        return self.amp / (1 + max(x, 0.0)) * math.exp(-y * y / (2 * sig * sig))
 
 
 def wind_const(t, ned):

@@ -13,8 +13,8 @@ import os
 import socket
 from pathlib import Path
 
-import numpy as np
 import pytest
+from toy_plume import ConePlume
 
 from plume_pilot.cli import main
 from plume_pilot.flight import fly_mission
@@ -405,28 +405,6 @@ def test_a_backend_failure_met_by_the_reader_reaches_the_runner() -> None:
 
 
 # ---------------------------------------------------------------- flights
-class ConePlume:
-    """Intermittent Gaussian plume from ``src`` (n, e) along the wind; blocks of
-    ``block_s`` are on with probability ``p_on`` (seeded)."""
-
-    def __init__(self, src=(20.0, 0.0), seed=0, amp=10.0, block_s=0.3, p_on=0.6):
-        self.src, self.rng = src, np.random.default_rng(seed)
-        self.block_s, self.p_on, self.amp = block_s, p_on, amp
-        self._on: dict[int, bool] = {}
-
-    def __call__(self, t, ned):
-        x, y = -(ned[0] - self.src[0]), ned[1] - self.src[1]  # downwind (south), cross
-        if x < -0.5:
-            return 0.0
-        k = int(t / self.block_s)
-        if k not in self._on:
-            self._on[k] = bool(self.rng.random() < self.p_on)
-        if not self._on[k]:
-            return 0.0
-        sig = 0.5 + 0.15 * max(x, 0.0)
-        return self.amp / (1 + max(x, 0.0)) * math.exp(-y * y / (2 * sig * sig))
-
-
 class UdpSensor:
     """The fake vehicle's odour function that sends each physics step's reading over UDP
     instead (JSON, with the sensor's time) and returns None: the vehicle itself has none.
