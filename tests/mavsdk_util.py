@@ -13,7 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from mavsdk import ComponentType, Configuration, Mavsdk, System
-from sitl_util import REPO, free_udp_port, sitl_cmd
+from sitl_util import REPO, free_udp_port, sitl_cmd, stop_process
 
 
 @contextmanager
@@ -36,12 +36,8 @@ def mavsdk_sitl(tmp_path: Path, *sitl_args: str, discover_s: float = 20.0) -> It
     finally:
         if m is not None:
             m.destroy()
-        proc.terminate()
         try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()  # never leave the SITL running
-            proc.wait()
+            stop_process(proc)
         finally:
             err.close()
     assert proc.returncode == 0

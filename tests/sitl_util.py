@@ -177,6 +177,16 @@ def fly_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "fly", *args]
 
 
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """SIGTERM, then SIGKILL if it has not ended in ``timeout_s``: never leave it running."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 class UdpClient:
     """A pymavlink client bound on a free loopback port; the SITL subprocess udpouts to it."""
 
@@ -214,12 +224,7 @@ class UdpClient:
     def close(self) -> None:
         try:
             if self.proc is not None and self.proc.poll() is None:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
+                stop_process(self.proc, 10.0)
         finally:
             if self.proc is not None and self.proc.stdout:
                 self.proc.stdout.close()

@@ -14,7 +14,7 @@ from mission_util import InProcess
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.mavftp import MAVFTP
-from sitl_util import REPO, Harness, UdpClient, free_udp_port, sitl_cmd
+from sitl_util import REPO, Harness, UdpClient, free_udp_port, sitl_cmd, stop_process
 
 from sim.sitl import ftp as F
 from sim.sitl.flight_log import LOG_NAME
@@ -275,10 +275,5 @@ def test_mavproxy_ftp_client_downloads_param_pck_over_udp(tmp_path):
         assert "GUID_TIMEOUT" in names and len(names) == struct.unpack("<HHH", data[:6])[2]
     finally:
         master.close()
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()  # never leave the SITL running
-            proc.wait()
+        stop_process(proc)
     assert proc.returncode == 0

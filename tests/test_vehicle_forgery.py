@@ -13,6 +13,7 @@ import sys
 import time
 
 import pytest
+from sitl_util import stop_process
 from test_vehicle_datagrams import Probe
 from test_vehicle_decode import heartbeat, position
 from test_vehicle_mavlink import MiniAutopilot, wait_for
@@ -195,10 +196,5 @@ def test_signed_pilot_flies_a_signed_sitl(tmp_path):
         assert v.link.counters["rejected_signature"] == 0
     finally:
         v.close()
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_process(proc, 10.0)
         err.close()
