@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from retire_util import assert_counts_agree
 
 from plume_pilot.experiment import ExperimentSpec, StartRegion, make_batches, resolve_groups, run_batch
 from sim import kernels
@@ -193,17 +194,4 @@ def test_compiled_retirement_count_is_numpys(wind: WindParams, backend: None) ->
     count does, at every check of a long run (puffs retire about once a second)."""
     kernels.set_backend("compiled")
     kernels.warm_up()
-    pf = _field(wind, 4, 150.0, seed=11)
-    pf._next_retire_s = np.inf  # retired here, by the count under test
-    counts = []
-    for k in range(1200):
-        pf.step(0.05)
-        if k % 5:
-            continue
-        kernels.set_backend("numpy")
-        want = pf.n_retirable()
-        kernels.set_backend("compiled")
-        assert pf.n_retirable() == want
-        pf._drop_oldest(want)
-        counts.append(want)
-    assert max(counts) >= 1 and min(counts) == 0  # both outcomes were tested
+    assert_counts_agree(_field(wind, 4, 150.0, seed=11), 1200, every=5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from retire_util import assert_counts_agree
 
 from sim import kernels, retire
 from sim.plume import PlumeParams, PuffField
@@ -26,20 +27,7 @@ def test_compiled_count_is_numpys_at_every_check(wind: WindParams, plume: PlumeP
     kernels.set_backend("compiled")
     kernels.warm_up()
     rngs = [np.random.default_rng([2, f]) for f in range(5)]
-    pf = PuffField(plume, WindField(wind, rngs, 300.0))
-    pf._next_retire_s = np.inf  # retired here, by the counts under test
-    counts = []
-    for k in range(5000):
-        pf.step(0.05)
-        if k < 600 or k % 10:
-            continue
-        kernels.set_backend("numpy")
-        want = pf.n_retirable()
-        kernels.set_backend("compiled")
-        assert pf.n_retirable() == want
-        pf._drop_oldest(want)
-        counts.append(want)
-    assert max(counts) >= 1 and min(counts) == 0  # both outcomes were tested
+    assert_counts_agree(PuffField(plume, WindField(wind, rngs, 300.0)), 5000, every=10, skip=600)
 
 
 def test_compiled_bound_is_numpys_to_rounding(backend: None) -> None:
