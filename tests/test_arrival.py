@@ -191,22 +191,31 @@ def test_wind_frame_averages_the_direction():
     assert 0.6 < n < 1.0 and 0.0 < e < 0.6
 
 
+def _scripted_pass(rule, t, w, x_edge_m=10.0, step_m=0.5, speed_m_s=1.0, stop_m=math.inf):
+    """One scripted pass (wind to the south: upwind is north): detections 1 s apart from
+    5 m downwind of ``x_edge_m`` up to it, then upwind into clean air, ``step_m`` (up to
+    ``stop_m``) every 0.1 s at ``speed_m_s``, until the rule leaves TRACK. Returns the time
+    and the north position after it."""
+    for k in range(6):
+        rule.step(t, (x_edge_m - 5 + k, 0.0), (1.0, 0.0), w)
+        rule.on_detection(t, (x_edge_m - 5 + k, 0.0), 5.0)
+        t += 1.0
+    n = x_edge_m
+    while rule.phase is ArrivalPhase.TRACK:
+        n = min(n + step_m, stop_m)
+        rule.step(t, (n, 0.0), (speed_m_s, 0.0), w)
+        t += 0.1
+        assert n < x_edge_m + 10.0  # it left TRACK long before
+    return t, n
+
+
 def test_rule_moves_the_edge_when_a_reentry_reaches_further_upwind():
     # Wind to the south: "upwind" is north. Scripted, no vehicle.
     rule = ArrivalRule(Arrival(odour_level=1.0, max_upwind_of_last_detection_m=2.0, min_reentries=2))
     w = (-1.0, 0.0)
 
     def pass_through(t, x_edge):
-        """Detections from 5 m downwind of x_edge up to it, then fly upwind into clean air."""
-        for k in range(6):
-            rule.step(t, (x_edge - 5 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (x_edge - 5 + k, 0.0), 5.0)
-            t += 1.0
-        n = x_edge
-        while rule.phase is ArrivalPhase.TRACK:
-            n += 0.5
-            rule.step(t, (n, 0.0), (1.0, 0.0), w)
-            t += 0.1
+        t, n = _scripted_pass(rule, t, w, x_edge)
         assert n <= x_edge + 2.5
         return t
 
@@ -244,16 +253,7 @@ def test_a_lost_exit_far_enough_upwind_counts_as_upwind():
                 odour_level=1.0, max_upwind_of_last_detection_m=3.5, lost_s=5.0, upwind_exit_m=upwind_exit_m
             )
         )
-        w, t = (-1.0, 0.0), 0.0
-        for k in range(6):
-            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
-            t += 1.0
-        n = 10.0
-        while rule.phase is ArrivalPhase.TRACK:
-            n = min(n + 0.05, 12.2)
-            rule.step(t, (n, 0.0), (0.5, 0.0), w)
-            t += 0.1
+        _scripted_pass(rule, 0.0, (-1.0, 0.0), step_m=0.05, speed_m_s=0.5, stop_m=12.2)
         return rule
 
     assert run(2.0).last_exit_upwind and run(2.0).exits == 1
@@ -266,16 +266,7 @@ def _declare(rule, w=(-1.0, 0.0)):
     north and then upwind into clean air, until arrival is declared; the time after it."""
     t = 0.0
     for _ in range(rule.cfg.min_reentries + 1):
-        for k in range(6):
-            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
-            t += 1.0
-        n = 10.0
-        while rule.phase is ArrivalPhase.TRACK:
-            n += 0.5
-            rule.step(t, (n, 0.0), (1.0, 0.0), w)
-            t += 0.1
-            assert n < 20
+        t, _n = _scripted_pass(rule, t, w)
     return t
 
 
