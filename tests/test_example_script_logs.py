@@ -5,24 +5,19 @@ call. Both fly against a lockstep SITL of the same world (the ``sitl_factory`` f
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 from pymavlink import mavutil
+from script_util import load_script
 from test_fly_sitl import DURATION_S, write_files
 
 from plume_pilot.cli import main
 from plume_pilot.mission import SAMPLE_FIELDS
 
-SCRIPT = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
-
 
 def _script():
-    spec = importlib.util.spec_from_file_location("example_script", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("missions/example_script.py", "example_script")
 
 
 def _logs(d: Path) -> tuple[list[str], list[str], dict, set[str]]:

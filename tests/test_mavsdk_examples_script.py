@@ -3,19 +3,15 @@ run against ArduPilot (nothing here starts a SITL or an example)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parent.parent / "docs" / "mavsdk_examples.py"
+from script_util import load_script
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location("mavsdk_examples_script", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("docs/mavsdk_examples.py", "mavsdk_examples_script")
 
 
 def _examples(tmp_path: Path, *names: str) -> Path:

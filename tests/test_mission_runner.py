@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from script_util import load_script
 from toy_plume import ConePlume
 
 from plume_pilot.mission import (
@@ -355,15 +356,9 @@ def test_rules_units():
 def test_example_script_parts_fly_a_mission():
     """missions/example_script.py scripts a mission from the public parts: run its sweep and
     the stock search on the fake vehicle."""
-    import importlib.util
-    from pathlib import Path
-
     from plume_pilot.mission import MissionEnd
 
-    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
-    spec = importlib.util.spec_from_file_location("example_script", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _example_script()
     # Start 8 m to the side, outside the plume: the sweep must find it first.
     v = FakeVehicle(ConePlume(), wind_const, start_ned_m=(0.0, 8.0, 0.0))
     events = []
@@ -492,14 +487,7 @@ def test_unexpected_error_in_flight_holds_before_raising():
 
 
 def _example_script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
-    spec = importlib.util.spec_from_file_location("example_script", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("missions/example_script.py", "example_script")
 
 
 def test_example_script_runner_and_bad_input(tmp_path, capsys):
