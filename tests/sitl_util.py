@@ -173,6 +173,21 @@ def sitl_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "sitl", *args]
 
 
+def bad_scenario_stderr(path: Path) -> str:
+    """``plume-pilot sitl --scenario path`` refused as bad input: exit 2, naming the file,
+    no traceback. Its stderr, for the test to check the key and the reason."""
+    p = subprocess.run(
+        sitl_cmd("--scenario", str(path), "--duration", "1"),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2, p.stderr
+    assert str(path) in p.stderr and "Traceback" not in p.stderr
+    return p.stderr
+
+
 def fly_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "fly", *args]
 

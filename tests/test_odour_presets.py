@@ -5,11 +5,10 @@ compensation of a slow sensor."""
 from __future__ import annotations
 
 import math
-import subprocess
 
 import numpy as np
 import pytest
-from sitl_util import REPO, sitl_cmd, write_scenario
+from sitl_util import bad_scenario_stderr, write_scenario
 
 from plume_common.dataconf import ConfigError
 from plume_common.errors import ParameterError
@@ -135,16 +134,8 @@ def test_bad_sensor_keys_are_refused(kw, key):
 )
 def test_bad_sensor_scenario_exits_2_naming_file_key_and_reason(tmp_path, text, needle, reason):
     path = write_scenario(tmp_path, text)
-    p = subprocess.run(
-        sitl_cmd("--scenario", str(path), "--duration", "1"),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert p.returncode == 2
-    assert str(path) in p.stderr and needle in p.stderr
-    assert reason in p.stderr and "Traceback" not in p.stderr
+    err = bad_scenario_stderr(path)
+    assert needle in err and reason in err
 
 
 # ------------------------------------------------------------------ the mission's detector

@@ -10,7 +10,7 @@ import subprocess
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_util import REPO, UdpClient, px4_mode, read_truth, sitl_cmd, write_scenario
+from sitl_util import REPO, UdpClient, bad_scenario_stderr, px4_mode, read_truth, sitl_cmd, write_scenario
 
 ACC = mavlink.MAV_RESULT_ACCEPTED
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -280,16 +280,7 @@ def test_duration_exits_zero_with_final_record(tmp_path):
 )
 def test_bad_scenario_exits_2_naming_file_and_key(tmp_path, yaml_text, needle):
     path = write_scenario(tmp_path, yaml_text)
-    p = subprocess.run(
-        sitl_cmd("--scenario", str(path), "--duration", "1"),
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert p.returncode == 2
-    assert str(path) in p.stderr and needle in p.stderr
-    assert "Traceback" not in p.stderr
+    assert needle in bad_scenario_stderr(path)
 
 
 @pytest.mark.parametrize(
