@@ -12,9 +12,8 @@ import pytest
 from plume_common.dataconf import ConfigError
 from plume_pilot.detector import DetectorParams, OdourDetector
 from plume_pilot.mission import mission_from_dict
-from plume_pilot.mission.replay import TrackRow, feed, replay
+from plume_pilot.mission.replay import TrackRow, feed, replay, replay_steps
 from plume_pilot.mission.schema import Arrival
-from plume_pilot.mission.source import ArrivalRule
 from sim.sitl.sensor import OdourResponse
 
 THR = 1.0
@@ -151,11 +150,7 @@ def test_replay_with_the_sensor_drops_the_tail_it_flew_on():
     assert min(r.ne_m[1] for r, _, h in feed(rows) if h) < 30.0 - 0.5 * 20.0
 
     def leashed_at(s):
-        rule = ArrivalRule(cfg)
-        for r, reading, h in feed(rows, s):
-            if h:
-                rule.on_detection(r.t_s, r.ne_m, reading)
-            rule.step(r.t_s, r.ne_m, r.cmd_ne_m_s, r.wind_ne_m_s)
+        for r, rule in replay_steps(rows, cfg, s):
             if rule.leashed:
                 return r.ne_m[1]
         return None

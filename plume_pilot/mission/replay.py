@@ -94,17 +94,26 @@ def feed(
         yield r, float(det.present[0]), r.detected and bool(det.in_odour()[0])
 
 
+def replay_steps(
+    rows: Iterable[TrackRow], cfg: Arrival, sensor: DetectorParams | None = None
+) -> Iterator[tuple[TrackRow, ArrivalRule]]:
+    """``cfg``'s rule fed the logged ``rows`` as :func:`feed` says, the logged command
+    standing in for the navigator's: after each row, that row and the rule."""
+    rule = ArrivalRule(cfg)
+    for r, reading, heard in feed(rows, sensor):
+        if heard:
+            rule.on_detection(r.t_s, r.ne_m, reading)
+        rule.step(r.t_s, r.ne_m, r.cmd_ne_m_s, r.wind_ne_m_s)
+        yield r, rule
+
+
 def replay(rows: Iterable[TrackRow], cfg: Arrival, sensor: DetectorParams | None = None) -> Decision | None:
     """The first declaration ``cfg``'s rule makes on the logged ``rows`` (None: none), fed as
     :func:`feed` says (``sensor``: as the search feeds it now; None: every logged detection,
     as flown before the arrival read the sensor's present concentration). The logged
     command stands in for the navigator's (the leash and the exits depend on the position
     only; the rule's own velocities are not flown in a replay)."""
-    rule = ArrivalRule(cfg)
-    for r, reading, heard in feed(rows, sensor):
-        if heard:
-            rule.on_detection(r.t_s, r.ne_m, reading)
-        rule.step(r.t_s, r.ne_m, r.cmd_ne_m_s, r.wind_ne_m_s)
+    for r, rule in replay_steps(rows, cfg, sensor):
         if rule.declared_phase:
             e = rule.declared
             assert e is not None  # declared_phase
