@@ -192,6 +192,33 @@ def fly_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "fly", *args]
 
 
+def start_fly(*args: str) -> subprocess.Popen:
+    """``plume-pilot fly`` with ``args``, unbuffered, from the repository's root, its stdout
+    and stderr piped as text."""
+    return subprocess.Popen(
+        fly_cmd(*args),
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+
+
+def signal_once_offboard(proc: subprocess.Popen, sig: int) -> tuple[str, str]:
+    """Read a :func:`start_fly` pilot's status lines until it flies offboard, send it
+    ``sig`` and wait for its end: its stdout and its whole stderr."""
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "offboard control" in line:
+            break
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return out, "".join(lines) + err
+
+
 def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
     """SIGTERM, then SIGKILL if it has not ended in ``timeout_s``: never leave it running."""
     proc.terminate()

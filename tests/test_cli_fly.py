@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import errno
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -16,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from sitl_util import fly_cmd, free_udp_port_number
+from sitl_util import fly_cmd, free_udp_port_number, signal_once_offboard, start_fly
 
 from plume_common import resources
 from plume_common.signing import parse_signing_key
@@ -27,7 +26,7 @@ from plume_pilot.flight import StopRequest, fly_mission
 from plume_pilot.mission import load_mission
 from plume_pilot.vehicle import ConnectTimeout
 from plume_pilot.vehicle.fake import FakeVehicle
-from sim.sitl.process import ROOT, SitlProcess
+from sim.sitl.process import SitlProcess
 
 # The example mission states every key, the sensor's threshold included.
 EXAMPLE = load_mission(resources.mission_file("example.yaml"))
@@ -103,39 +102,24 @@ def test_sigterm_in_flight_holds_and_names_sigterm(tmp_path: Path) -> None:
     mp = tmp_path / "mission.yaml"
     mp.write_text(yaml.safe_dump(mission))
     port = free_udp_port_number()
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    fly_p = subprocess.Popen(
-        fly_cmd(
-            "--connect", f"udpin://127.0.0.1:{port}", "--mission", str(mp), "--log", str(tmp_path / "log")
-        ),
-        stderr=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env=env,
+    fly_p = start_fly(
+        "--connect", f"udpin://127.0.0.1:{port}", "--mission", str(mp), "--log", str(tmp_path / "log")
     )
-    lines = []
     try:
         _wait_bound(port, fly_p)
         with SitlProcess(
             sp, port, speed=20.0, truth=tmp_path / "truth.jsonl", log=tmp_path / "sitl.log", duration_s=200.0
         ):
-            for line in fly_p.stderr:
-                lines.append(line)
-                if "offboard control" in line:
-                    break
-            fly_p.send_signal(signal.SIGTERM)
-            out, err = fly_p.communicate(timeout=60)
+            out, status = signal_once_offboard(fly_p, signal.SIGTERM)
     finally:
         if fly_p.poll() is None:
             fly_p.kill()
             fly_p.wait()
-    assert fly_p.returncode == 130, "".join(lines) + err
+    assert fly_p.returncode == 130, status
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["outcome"] == "interrupted" and "SIGTERM" in summary["reason"]
     assert "Ctrl-C" not in summary["reason"] and "SIGTERM" in out
     # The status lines name it too: at once, and never as Ctrl-C.
-    status = "".join(lines) + err
     assert "plume-pilot fly: SIGTERM: holding the vehicle" in status and "Ctrl-C" not in status
 
 

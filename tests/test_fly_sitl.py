@@ -11,22 +11,19 @@ import copy
 import csv
 import json
 import math
-import os
 import signal
-import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
 from pymavlink import mavutil
-from sitl_util import assert_resumed_after_link_drop, ev, fly_cmd
+from sitl_util import assert_resumed_after_link_drop, ev, signal_once_offboard, start_fly
 
 from plume_common import dataconf
 from plume_pilot.demo import DEMO_MISSION, DEMO_SCENARIO
 from plume_pilot.mission import MissionRunner, load_mission
 from plume_pilot.testing import fly_against_sitl
 from sim.plume import reference_threshold
-from sim.sitl.process import ROOT
 from sim.sitl.scenario import Scenario
 
 # Backstop: the SITL exits by itself after this much sim time; the search to arrival gets
@@ -321,29 +318,17 @@ def test_ctrl_c_cli(sitl_factory, tmp_path, sig):
     or SIGTERM (a service manager) once it flies offboard: hold, exit 130, logs written."""
     sp, mp = write_files(tmp_path)
     sitl = sitl_factory(sp, duration_s=DURATION_S)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    fly_p = subprocess.Popen(
-        fly_cmd("--connect", sitl.url, "--lockstep", "--mission", str(mp), "--log", str(tmp_path / "log")),
-        stderr=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env=env,
+    fly_p = start_fly(
+        "--connect", sitl.url, "--lockstep", "--mission", str(mp), "--log", str(tmp_path / "log")
     )
-    lines = []
     try:
-        for line in fly_p.stderr:
-            lines.append(line)
-            if "offboard control" in line:
-                break
-        fly_p.send_signal(sig)
-        out, err = fly_p.communicate(timeout=60)
+        out, status = signal_once_offboard(fly_p, sig)
     finally:
         if fly_p.poll() is None:
             fly_p.kill()
             fly_p.wait()
         sitl.stop()
-    assert fly_p.returncode == 130, "".join(lines) + err
+    assert fly_p.returncode == 130, status
     assert "interrupted" in out
     truth = sitl.truth()
     assert ev(truth.events, "mode_change", to="AUTO.LOITER", cause="command")
