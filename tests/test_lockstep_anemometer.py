@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from test_fly_sitl import write_files
+from test_odour_input import Clock
 
 from plume_common import dataconf
 from plume_pilot.flight import fly_mission
@@ -141,14 +142,6 @@ def test_a_never_silent_anemometer_always_names_its_next(tmp_path: Path) -> None
 
 
 # ---------------------------------------------------------------- the reader in lockstep
-class Clock:
-    def __init__(self) -> None:
-        self.t_s = 0.0
-
-    def __call__(self) -> float:
-        return self.t_s
-
-
 @pytest.fixture
 def wind_rx():
     src = UdpOdourSource("127.0.0.1", 0, parse=parse_wind_datagram, what="wind", warn=lambda _t: None)
