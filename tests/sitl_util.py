@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -217,6 +218,26 @@ def signal_once_offboard(proc: subprocess.Popen, sig: int) -> tuple[str, str]:
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     return out, "".join(lines) + err
+
+
+def wait_until(
+    cond: Callable[[], bool],
+    what: str,
+    timeout_s: float,
+    proc: subprocess.Popen | None = None,
+    poll_s: float = 0.05,
+) -> None:
+    """Until ``cond()`` (a condition outside this process, polled every ``poll_s``); an
+    AssertionError naming ``what`` after ``timeout_s``, or as soon as ``proc`` exits (with
+    its stderr, if piped)."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr is not None else ""
+            raise AssertionError(f"the process exited ({proc.returncode}) before {what}: {err}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(poll_s)
 
 
 def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:

@@ -8,6 +8,7 @@ child processes and SITLs) and ``--resume`` on the cluster completes the campaig
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import os
@@ -15,7 +16,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -23,7 +23,7 @@ import dask_cluster
 import pytest
 
 distributed = pytest.importorskip("distributed")
-from sitl_util import procs_mentioning  # noqa: E402
+from sitl_util import procs_mentioning, wait_until  # noqa: E402
 
 from plume_pilot.campaign import load_campaign  # noqa: E402
 from plume_pilot.campaign.run import run_campaign  # noqa: E402
@@ -95,14 +95,7 @@ def _sitls_in(d: Path) -> list[int]:
     return out
 
 
-def _wait_for(cond, what: str, timeout_s: float = TIMEOUT_S, proc: subprocess.Popen | None = None) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"the campaign exited ({proc.returncode}) before {what}")
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
+_wait_for = functools.partial(wait_until, timeout_s=TIMEOUT_S)
 
 
 def test_the_cluster_flies_the_local_results(
@@ -150,7 +143,7 @@ def test_interrupt_keeps_finished_flights_stops_the_workers_flights_and_resume_c
     assert not (out / "summary.json").exists()
     # The flights still running on the workers are stopped: their processes end well before
     # the flights would have (no process of the workers' flights is left).
-    _wait_for(lambda: not procs_mentioning(str(worker_tmp)), "the workers' flights to stop", 30.0)
+    _wait_for(lambda: not procs_mentioning(str(worker_tmp)), "the workers' flights to stop", timeout_s=30.0)
     assert main(["campaign", str(campaign_file), "--out", str(out), "--resume", "--scheduler", cluster]) == 0
     for name, data in kept.items():
         assert (parts / name).read_bytes() == data  # a kept flight is not flown again

@@ -8,30 +8,21 @@ the campaign without flying the kept flights again."""
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-from sitl_util import procs_mentioning
+from sitl_util import procs_mentioning, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMEOUT_S = 180.0
 
 
-def _wait_for(cond, what: str, timeout_s: float = TIMEOUT_S, proc: subprocess.Popen | None = None) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(
-                f"the campaign exited ({proc.returncode}) before {what}: {proc.stderr.read()}"
-            )
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.05)
+_wait_for = functools.partial(wait_until, timeout_s=TIMEOUT_S)
 
 
 def _start(args: list[str]) -> subprocess.Popen:
@@ -84,7 +75,9 @@ def test_interrupt_keeps_finished_flights_leaves_no_process_and_resume_completes
         assert "--resume completes the campaign" in err
         # Nothing of the campaign is left running: no worker, no SITL (their command lines
         # name the campaign's directory or a flight's scenario in it).
-        _wait_for(lambda: not procs_mentioning(str(tmp_path)), "the campaign's processes to end", 10.0)
+        _wait_for(
+            lambda: not procs_mentioning(str(tmp_path)), "the campaign's processes to end", timeout_s=10.0
+        )
         done = sorted(parts.glob("f*.json"))
         assert len(kept) < len(done) < 6
         for q in done:

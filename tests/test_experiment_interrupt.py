@@ -10,15 +10,16 @@ the pending work, the finished batches are kept, no worker process survives it, 
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from sitl_util import wait_until
 
 from plume_pilot.experiment import load_spec, run_experiment
 from plume_pilot.running.progress import Progress
@@ -54,12 +55,7 @@ except KeyboardInterrupt as e:
 TIMEOUT_S = 120.0
 
 
-def _wait_for(cond, what: str, timeout_s: float = TIMEOUT_S) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
+_wait_for = functools.partial(wait_until, timeout_s=TIMEOUT_S, poll_s=0.02)
 
 
 def _children(pid: int) -> set[int]:
