@@ -13,6 +13,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -157,6 +158,12 @@ def free_udp_port() -> socket.socket:
     return s
 
 
+def free_udp_port_number() -> int:
+    """A loopback UDP port free now, for a process that binds it itself."""
+    with free_udp_port() as s:
+        return s.getsockname()[1]
+
+
 def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:
     p = tmp_path / name
     p.write_text(text)
@@ -165,6 +172,82 @@ def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Pa
 
 def sitl_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "plume_pilot.cli", "sitl", *args]
+
+
+def bad_scenario_stderr(path: Path) -> str:
+    """``plume-pilot sitl --scenario path`` refused as bad input: exit 2, naming the file,
+    no traceback. Its stderr, for the test to check the key and the reason."""
+    p = subprocess.run(
+        sitl_cmd("--scenario", str(path), "--duration", "1"),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 2, p.stderr
+    assert str(path) in p.stderr and "Traceback" not in p.stderr
+    return p.stderr
+
+
+def fly_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "plume_pilot.cli", "fly", *args]
+
+
+def start_fly(*args: str) -> subprocess.Popen:
+    """``plume-pilot fly`` with ``args``, unbuffered, from the repository's root, its stdout
+    and stderr piped as text."""
+    return subprocess.Popen(
+        fly_cmd(*args),
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+
+
+def signal_once_offboard(proc: subprocess.Popen, sig: int) -> tuple[str, str]:
+    """Read a :func:`start_fly` pilot's status lines until it flies offboard, send it
+    ``sig`` and wait for its end: its stdout and its whole stderr."""
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "offboard control" in line:
+            break
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return out, "".join(lines) + err
+
+
+def wait_until(
+    cond: Callable[[], bool],
+    what: str,
+    timeout_s: float,
+    proc: subprocess.Popen | None = None,
+    poll_s: float = 0.05,
+) -> None:
+    """Until ``cond()`` (a condition outside this process, polled every ``poll_s``); an
+    AssertionError naming ``what`` after ``timeout_s``, or as soon as ``proc`` exits (with
+    its stderr, if piped)."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr is not None else ""
+            raise AssertionError(f"the process exited ({proc.returncode}) before {what}: {err}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(poll_s)
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """SIGTERM, then SIGKILL if it has not ended in ``timeout_s``: never leave it running."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 class UdpClient:
@@ -204,12 +287,7 @@ class UdpClient:
     def close(self) -> None:
         try:
             if self.proc is not None and self.proc.poll() is None:
-                self.proc.terminate()
-                try:
-                    self.proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    self.proc.kill()
-                    self.proc.wait()
+                stop_process(self.proc, 10.0)
         finally:
             if self.proc is not None and self.proc.stdout:
                 self.proc.stdout.close()

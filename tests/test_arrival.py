@@ -4,10 +4,11 @@ plume upwind means the source was passed. Lockstep vehicle time, no wall clock."
 
 from __future__ import annotations
 
+import functools
 import math
 
-import numpy as np
 import pytest
+from toy_plume import ConePlume
 
 from plume_pilot.mission import (
     Arrival,
@@ -34,29 +35,9 @@ def plume_xy(ned):
     return SRC[0] - ned[0], ned[1] - SRC[1]
 
 
-class Plume:
-    """Odour only downwind of ``x_start_m`` (x = 0 is the source), Gaussian across the wind,
-    weaker downwind, intermittent in seeded blocks of ``block_s``."""
-
-    def __init__(self, x_start_m=0.0, amp=10.0, seed=0, p_on=0.7, block_s=0.3, off_after_s=None):
-        self.x_start_m, self.amp, self.p_on, self.block_s = x_start_m, amp, p_on, block_s
-        self.off_after_s = off_after_s
-        self.rng = np.random.default_rng(seed)
-        self._on: dict[int, bool] = {}
-
-    def __call__(self, t, ned):
-        if self.off_after_s is not None and t >= self.off_after_s:
-            return 0.0
-        x, y = plume_xy(ned)
-        if x < self.x_start_m:
-            return 0.0
-        k = int(t / self.block_s)
-        if k not in self._on:
-            self._on[k] = bool(self.rng.random() < self.p_on)
-        if not self._on[k]:
-            return 0.0
-        sig = 0.3 + 0.1 * x
-        return self.amp / (1.0 + x) * math.exp(-y * y / (2 * sig * sig))
+# Odour only downwind of ``x_start_m`` (x = 0 is the source; 0 by default), narrower than
+# the other tests' cone.
+Plume = functools.partial(ConePlume, SRC, WIND, p_on=0.7, x_start_m=0.0, sigma0_m=0.3, sigma_per_m=0.1)
 
 
 class Lagged:
@@ -210,22 +191,31 @@ def test_wind_frame_averages_the_direction():
     assert 0.6 < n < 1.0 and 0.0 < e < 0.6
 
 
+def _scripted_pass(rule, t, w, x_edge_m=10.0, step_m=0.5, speed_m_s=1.0, stop_m=math.inf):
+    """One scripted pass (wind to the south: upwind is north): detections 1 s apart from
+    5 m downwind of ``x_edge_m`` up to it, then upwind into clean air, ``step_m`` (up to
+    ``stop_m``) every 0.1 s at ``speed_m_s``, until the rule leaves TRACK. Returns the time
+    and the north position after it."""
+    for k in range(6):
+        rule.step(t, (x_edge_m - 5 + k, 0.0), (1.0, 0.0), w)
+        rule.on_detection(t, (x_edge_m - 5 + k, 0.0), 5.0)
+        t += 1.0
+    n = x_edge_m
+    while rule.phase is ArrivalPhase.TRACK:
+        n = min(n + step_m, stop_m)
+        rule.step(t, (n, 0.0), (speed_m_s, 0.0), w)
+        t += 0.1
+        assert n < x_edge_m + 10.0  # it left TRACK long before
+    return t, n
+
+
 def test_rule_moves_the_edge_when_a_reentry_reaches_further_upwind():
     # Wind to the south: "upwind" is north. Scripted, no vehicle.
     rule = ArrivalRule(Arrival(odour_level=1.0, max_upwind_of_last_detection_m=2.0, min_reentries=2))
     w = (-1.0, 0.0)
 
     def pass_through(t, x_edge):
-        """Detections from 5 m downwind of x_edge up to it, then fly upwind into clean air."""
-        for k in range(6):
-            rule.step(t, (x_edge - 5 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (x_edge - 5 + k, 0.0), 5.0)
-            t += 1.0
-        n = x_edge
-        while rule.phase is ArrivalPhase.TRACK:
-            n += 0.5
-            rule.step(t, (n, 0.0), (1.0, 0.0), w)
-            t += 0.1
+        t, n = _scripted_pass(rule, t, w, x_edge)
         assert n <= x_edge + 2.5
         return t
 
@@ -263,16 +253,7 @@ def test_a_lost_exit_far_enough_upwind_counts_as_upwind():
                 odour_level=1.0, max_upwind_of_last_detection_m=3.5, lost_s=5.0, upwind_exit_m=upwind_exit_m
             )
         )
-        w, t = (-1.0, 0.0), 0.0
-        for k in range(6):
-            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
-            t += 1.0
-        n = 10.0
-        while rule.phase is ArrivalPhase.TRACK:
-            n = min(n + 0.05, 12.2)
-            rule.step(t, (n, 0.0), (0.5, 0.0), w)
-            t += 0.1
+        _scripted_pass(rule, 0.0, (-1.0, 0.0), step_m=0.05, speed_m_s=0.5, stop_m=12.2)
         return rule
 
     assert run(2.0).last_exit_upwind and run(2.0).exits == 1
@@ -285,16 +266,7 @@ def _declare(rule, w=(-1.0, 0.0)):
     north and then upwind into clean air, until arrival is declared; the time after it."""
     t = 0.0
     for _ in range(rule.cfg.min_reentries + 1):
-        for k in range(6):
-            rule.step(t, (5.0 + k, 0.0), (1.0, 0.0), w)
-            rule.on_detection(t, (5.0 + k, 0.0), 5.0)
-            t += 1.0
-        n = 10.0
-        while rule.phase is ArrivalPhase.TRACK:
-            n += 0.5
-            rule.step(t, (n, 0.0), (1.0, 0.0), w)
-            t += 0.1
-            assert n < 20
+        t, _n = _scripted_pass(rule, t, w)
     return t
 
 

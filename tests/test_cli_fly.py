@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import errno
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from sitl_util import fly_cmd, free_udp_port_number, signal_once_offboard, start_fly
 
 from plume_common import resources
 from plume_common.signing import parse_signing_key
@@ -26,7 +26,7 @@ from plume_pilot.flight import StopRequest, fly_mission
 from plume_pilot.mission import load_mission
 from plume_pilot.vehicle import ConnectTimeout
 from plume_pilot.vehicle.fake import FakeVehicle
-from sim.sitl.process import ROOT, SitlProcess
+from sim.sitl.process import SitlProcess
 
 # The example mission states every key, the sensor's threshold included.
 EXAMPLE = load_mission(resources.mission_file("example.yaml"))
@@ -51,12 +51,6 @@ def test_a_stop_is_reported_by_what_asked_for_it(tmp_path: Path, cause: str) -> 
     assert json.loads((tmp_path / "summary.json").read_text())["reason"] == res.summary["reason"]
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _wait_bound(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
     """Until the pilot listens on ``port`` (its signal handlers are in place by then)."""
     deadline = time.monotonic() + timeout_s
@@ -77,20 +71,9 @@ def _wait_bound(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> N
     "sig,text", [(signal.SIGTERM, "interrupted (SIGTERM)"), (signal.SIGINT, "interrupted")]
 )
 def test_signal_while_connecting_exits_130_naming_it(tmp_path: Path, sig: int, text: str) -> None:
-    port = _free_port()
+    port = free_udp_port_number()
     p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "plume_pilot.cli",
-            "fly",
-            "--connect",
-            f"udpin:127.0.0.1:{port}",
-            "--timeout",
-            "60",
-            "--log",
-            str(tmp_path / "log"),
-        ],
+        fly_cmd("--connect", f"udpin:127.0.0.1:{port}", "--timeout", "60", "--log", str(tmp_path / "log")),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -118,49 +101,25 @@ def test_sigterm_in_flight_holds_and_names_sigterm(tmp_path: Path) -> None:
     mission["sensor"] = {"threshold": world_threshold(load_scenario(sp))}
     mp = tmp_path / "mission.yaml"
     mp.write_text(yaml.safe_dump(mission))
-    port = _free_port()
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    fly_p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "plume_pilot.cli",
-            "fly",
-            "--connect",
-            f"udpin://127.0.0.1:{port}",
-            "--mission",
-            str(mp),
-            "--log",
-            str(tmp_path / "log"),
-        ],
-        stderr=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env=env,
+    port = free_udp_port_number()
+    fly_p = start_fly(
+        "--connect", f"udpin://127.0.0.1:{port}", "--mission", str(mp), "--log", str(tmp_path / "log")
     )
-    lines = []
     try:
         _wait_bound(port, fly_p)
         with SitlProcess(
             sp, port, speed=20.0, truth=tmp_path / "truth.jsonl", log=tmp_path / "sitl.log", duration_s=200.0
         ):
-            for line in fly_p.stderr:
-                lines.append(line)
-                if "offboard control" in line:
-                    break
-            fly_p.send_signal(signal.SIGTERM)
-            out, err = fly_p.communicate(timeout=60)
+            out, status = signal_once_offboard(fly_p, signal.SIGTERM)
     finally:
         if fly_p.poll() is None:
             fly_p.kill()
             fly_p.wait()
-    assert fly_p.returncode == 130, "".join(lines) + err
+    assert fly_p.returncode == 130, status
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["outcome"] == "interrupted" and "SIGTERM" in summary["reason"]
     assert "Ctrl-C" not in summary["reason"] and "SIGTERM" in out
     # The status lines name it too: at once, and never as Ctrl-C.
-    status = "".join(lines) + err
     assert "plume-pilot fly: SIGTERM: holding the vehicle" in status and "Ctrl-C" not in status
 
 

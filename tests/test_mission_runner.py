@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from script_util import load_script
+from toy_plume import ConePlume
 
 from plume_pilot.mission import (
     Action,
@@ -23,32 +25,6 @@ from plume_pilot.vehicle.base import Mode
 from plume_pilot.vehicle.fake import FakeFaults, FakeVehicle
 
 WIND = (-1.0, 0.0)  # air moving south: the plume trails south of the source
-
-
-class ConePlume:
-    """Intermittent Gaussian plume from ``src`` (n, e) along the wind; blocks of
-    ``block_s`` are on with probability ``p_on`` (seeded)."""
-
-    def __init__(self, src=(20.0, 0.0), wind=WIND, seed=0, amp=10.0, block_s=0.3, p_on=0.6):
-        self.src, self.wind = src, wind
-        self.rng = np.random.default_rng(seed)
-        self.block_s, self.p_on, self.amp = block_s, p_on, amp
-        self._on: dict[int, bool] = {}
-
-    def __call__(self, t, ned):
-        w = math.hypot(*self.wind)
-        ux, uy = self.wind[0] / w, self.wind[1] / w
-        dn, de = ned[0] - self.src[0], ned[1] - self.src[1]
-        x, y = dn * ux + de * uy, -dn * uy + de * ux
-        if x < -0.5:
-            return 0.0
-        k = int(t / self.block_s)
-        if k not in self._on:
-            self._on[k] = bool(self.rng.random() < self.p_on)
-        if not self._on[k]:
-            return 0.0
-        sig = 0.5 + 0.15 * max(x, 0.0)
-        return self.amp / (1 + max(x, 0.0)) * math.exp(-y * y / (2 * sig * sig))
 
 
 def wind_const(t, ned):
@@ -380,15 +356,9 @@ def test_rules_units():
 def test_example_script_parts_fly_a_mission():
     """missions/example_script.py scripts a mission from the public parts: run its sweep and
     the stock search on the fake vehicle."""
-    import importlib.util
-    from pathlib import Path
-
     from plume_pilot.mission import MissionEnd
 
-    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
-    spec = importlib.util.spec_from_file_location("example_script", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = _example_script()
     # Start 8 m to the side, outside the plume: the sweep must find it first.
     v = FakeVehicle(ConePlume(), wind_const, start_ned_m=(0.0, 8.0, 0.0))
     events = []
@@ -517,14 +487,7 @@ def test_unexpected_error_in_flight_holds_before_raising():
 
 
 def _example_script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "missions" / "example_script.py"
-    spec = importlib.util.spec_from_file_location("example_script", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("missions/example_script.py", "example_script")
 
 
 def test_example_script_runner_and_bad_input(tmp_path, capsys):
