@@ -266,18 +266,20 @@ def test_the_ideal_vehicle_never_compensates_a_lag_it_does_not_have(tmp_path):
 def test_short_campaign_end_to_end_both_flavours(tmp_path, capsys):
     p = write_campaign(tmp_path, "  autopilot: [px4, ardupilot]\n  odour_lag_s: [0.5]\n")
     out = tmp_path / "out"
-    assert main(["campaign", str(p), "--out", str(out), "--flights", "2", "--sitl-mode", "speed"]) == 0
+    # Lockstep, so a loaded machine cannot change the flights (free-running is flown by
+    # test_field_pilot's short field campaign).
+    assert main(["campaign", str(p), "--out", str(out), "--flights", "2", "--sitl-mode", "lockstep"]) == 0
     err = capsys.readouterr().err
     assert err.count("] flight ") == 2  # a progress line per flight
     rows = list(csv.DictReader((out / "flights.csv").open()))
     assert [r["autopilot"] for r in rows] == ["px4", "ardupilot"]
     assert [r["seed"] for r in rows] == ["40", "41"]
     for r in rows:
-        assert r["sitl_mode"] == "speed"
+        assert r["sitl_mode"] == "lockstep"
         assert r["outcome"] and r["arrival"] in ("correct", "false", "missed", "none")
         assert float(r["closest_approach_m"]) >= 0 and float(r["final_distance_m"]) >= 0
         assert float(r["sim_s"]) > 20.0  # it flew
-        assert r["lockstep_idle_steps"] == "0"  # the counter of lockstep only: none here
+        assert r["lockstep_idle_steps"] == "0"  # the SITL never ran on without the pilot
         assert float(r["setpoint_mean_hz"]) > 10.0
         assert r["ideal_outcome"] and r["upwind_outcome"] and r["error"] == ""
         assert {"success_0.5", "success_2", "ideal_success_2", "upwind_success_2"} <= set(r)
