@@ -170,7 +170,10 @@ class _SignalAt(Progress):
     def update(self, n: int, force: bool = False) -> None:
         super().update(n, force)
         if self.done >= self.at:
-            os.kill(os.getpid(), signal.SIGINT)
+            # raise_signal, not os.kill: the kernel may hand a process-directed signal to any
+            # thread (earlier tests leave some), and on a loaded machine the main thread could
+            # then store the batch before it sees the interrupt.
+            signal.raise_signal(signal.SIGINT)
 
 
 def test_interrupt_in_process_without_workers_keeps_batches_and_resumes(
