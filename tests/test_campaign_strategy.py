@@ -100,3 +100,27 @@ def test_the_bundled_strategies_campaign_loads():
     c = load_campaign(resources.resolve("missions/campaign/strategies.yaml"))
     kinds = [f.mission.strategy.navigator.strategy for f in c.flights()[:2]]
     assert kinds == [Strategy.CROSSING_TIME, Strategy.INFOTAXIS]
+
+
+def test_every_bundled_campaign_file_loads() -> None:
+    files = sorted(p for p in (ROOT / "missions" / "campaign").glob("*.yaml") if "mission" not in p.stem)
+    assert len(files) >= 10
+    for p in files:
+        assert load_campaign(p).flights(), p.name
+
+
+def test_the_paired_strategy_files_fly_the_same_worlds_as_each_other_and_field_strategies() -> None:
+    from plume_pilot.campaign.spec import scenario_yaml
+
+    d = ROOT / "missions" / "campaign"
+    ct = load_campaign(d / "field_strategies_paired_crossing_time.yaml").flights()
+    it = load_campaign(d / "field_strategies_paired_infotaxis.yaml").flights()
+    mixed = load_campaign(d / "field_strategies.yaml", seed=ct[0].seed).flights()
+    assert len(ct) == len(it) == len(mixed) == 16
+    for a, b, m in zip(ct, it, mixed, strict=True):
+        assert a.seed == b.seed == m.seed and a.autopilot == b.autopilot == m.autopilot
+        assert scenario_yaml(a.scenario) == scenario_yaml(b.scenario) == scenario_yaml(m.scenario)
+        assert a.mission.strategy.navigator.strategy is Strategy.CROSSING_TIME
+        assert b.mission.strategy.navigator.strategy is Strategy.INFOTAXIS
+        # field_strategies flies one of the two on each world: the same mission as the paired file's.
+        assert m.mission == (a.mission if m.cell["strategy"] == "crossing_time" else b.mission)
