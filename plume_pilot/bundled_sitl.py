@@ -11,7 +11,12 @@ from sim.sitl.launch import build_runner, load_scenario
 from sim.sitl.scenario import Scenario
 from sim.sitl.world import PlumeFrame
 
-__all__ = ["belief_reach_error", "build_runner", "load_scenario", "world_threshold"]
+__all__ = ["LOCKSTEP_IDLE_S", "belief_reach_error", "build_runner", "load_scenario", "world_threshold"]
+
+# Wall seconds a lockstep SITL started by a campaign or the soak waits for a stalled pilot
+# before running on without it (the SITL's own default, 1 s, lets a loaded machine change a
+# flight that should be its seed's alone).
+LOCKSTEP_IDLE_S = 30.0
 
 
 def world_threshold(scenario: Scenario) -> float:

@@ -170,10 +170,7 @@ class _SignalAt(Progress):
     def update(self, n: int, force: bool = False) -> None:
         super().update(n, force)
         if self.done >= self.at:
-            # raise_signal, not os.kill: the kernel may hand a process-directed signal to any
-            # thread (earlier tests leave some), and on a loaded machine the main thread could
-            # then store the batch before it sees the interrupt.
-            signal.raise_signal(signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)
 
 
 def test_interrupt_in_process_without_workers_keeps_batches_and_resumes(
@@ -181,6 +178,9 @@ def test_interrupt_in_process_without_workers_keeps_batches_and_resumes(
 ) -> None:
     spec, groups = load_spec(spec_file)
     out = tmp_path / "serial"
+    # A process started in the background of a non-interactive shell inherits SIGINT ignored:
+    # the run must restore whatever it found, not the interpreter's default.
+    before = signal.getsignal(signal.SIGINT)
     # Interrupted as the second batch (flights 13-24: six fliers and their baseline twins)
     # reports its last flights.
     prog = _SignalAt(2 * 24 * 6, at=24)
@@ -194,6 +194,6 @@ def test_interrupt_in_process_without_workers_keeps_batches_and_resumes(
     assert sorted(p.name for p in (out / "parts").glob("*.done")) == ["b0000.done"]
     assert len((out / "flights.csv").read_text().splitlines()) == 1 + 2 * 6
     assert not (out / "summary.json").exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
     run_experiment(spec, groups, out, workers=1, resume=True)
     assert (out / "flights.csv").read_bytes() == (uninterrupted / "flights.csv").read_bytes()

@@ -201,7 +201,7 @@ def test_a_udpin_lockstep_sitl_waits_for_its_client(tmp_path):
 def test_campaign_flights_give_a_stalled_pilot_more_than_the_sitl_default():
     # A loaded machine may stall the pilot for more than the SITL's default 1 s of wall; a
     # campaign flight must wait rather than fly on without it (its seed alone decides it).
-    from plume_pilot.campaign.flights import LOCKSTEP_IDLE_S
+    from plume_pilot.bundled_sitl import LOCKSTEP_IDLE_S
     from sim.sitl.process import SitlProcess
 
     cmd = SitlProcess(DEMO_SCENARIO, 14550, lockstep=True, idle_s=LOCKSTEP_IDLE_S).cmd

@@ -32,8 +32,10 @@ def test_small_soak_reaches_every_figure(tmp_path):
         assert all(n > 0 for n in row["junk_by_kind"].values()) and len(row["junk_by_kind"]) == 5
         assert row["valid_frames_lost_at_pilot"] == 0 and row["valid_frames_lost_at_sitl"] == 0
         assert row["outcome_unchanged"] and not row["crash"]
-        # The same valid frames arrived with and without junk; the junk was seen and dropped.
-        assert row["pilot_frames_clean_vs_junk"][0] == row["pilot_frames_clean_vs_junk"][1] > 100
+        # The same valid frames arrived with and without junk, but for the answers PX4 gives to
+        # any SET_GPS_GLOBAL_ORIGIN (answered, not obeyed); the junk was seen and dropped.
+        clean, with_junk = row["pilot_frames_clean_vs_junk"]
+        assert clean > 100 and clean <= with_junk <= clean + row["pilot_frames_answering_junk_max"]
         assert row["dropped_by_pilot"] > 0 and row["dropped_by_sitl"] > 0
     assert res["flights"]["with_uninjected_failsafe_or_fault"] == []
     for row in res["signing"]["per_autopilot"]:

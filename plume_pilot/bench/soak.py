@@ -39,7 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from plume_common import resources
-from plume_pilot.bundled_sitl import load_scenario
+from plume_pilot.bundled_sitl import LOCKSTEP_IDLE_S, load_scenario
 from plume_pilot.flight import FlightResult, fly_mission
 from plume_pilot.mission import Mission, load_mission
 from plume_pilot.threshold import mission_in_world
@@ -159,6 +159,7 @@ def fly_lockstep(
         scenario,
         url="udpin:127.0.0.1:0",
         lockstep=True,
+        idle_s=LOCKSTEP_IDLE_S,
         port_file=workdir / "sitl.port",
         autopilot=autopilot,
         seed=seed,
@@ -209,6 +210,7 @@ def _record(
     link = final.get("link", {})
     from_pilot = link.get("rx_sources", {}).get(f"{PILOT_ID[0]}:{PILOT_ID[1]}", {"frames": 0, "lost": 0})
     rx = vehicle.rx_stats
+    counters = final.get("counters", {})
     if not crash and (vehicle.rx_errors or vehicle.stream_errors):
         crash = f"pilot receiver/stream errors: {vehicle.last_rx_error or vehicle.last_stream_error}"
     if not crash and final.get("counters", {}).get("handler_errors", 0):
@@ -224,13 +226,20 @@ def _record(
         "t_s": final.get("t_s"),
         "failsafes": final.get("failsafes", []),
         "pilot_frames": rx["frames"],
+        # PX4 answers every SET_GPS_GLOBAL_ORIGIN with GPS_GLOBAL_ORIGIN, whoever it is
+        # addressed to (CONTRACT.md "Local frame"): frames junk may add without being obeyed.
+        "origin_answers_max": (
+            counters.get("rx_origin_other_target", 0) + counters.get("rx_origin_refused", 0)
+            if autopilot == "px4"
+            else 0
+        ),
         "pilot_lost": rx["lost"],
         "pilot_bad_frames": rx["bad_frames"] + rx["unknown_msgid"],
         "sitl_frames_from_pilot": from_pilot["frames"],
         "sitl_lost": from_pilot["lost"],
         "sitl_bad_frames": link.get("rx_bad_frames", 0),
         "rx_rejected_signature": link.get("rx_rejected_signature", 0),
-        # Steps the SITL ran at 1x without the pilot's echoes (a pilot starved > 1 s wall):
+        # Steps the SITL ran at 1x without the pilot's echoes (a pilot starved > LOCKSTEP_IDLE_S wall):
         # where the first stretch began, and when the pilot's mission ended.
         "lockstep_idle": link.get("lockstep_idle", 0),
         "idle_first_t_s": next((e["t_s"] for e in events if e["event"] == "lockstep_idle"), None),
@@ -353,6 +362,7 @@ class Soak:
                 "valid_frames_lost_at_pilot": r["pilot_lost"],
                 "valid_frames_lost_at_sitl": r["sitl_lost"],
                 "pilot_frames_clean_vs_junk": [clean["pilot_frames"], r["pilot_frames"]],
+                "pilot_frames_answering_junk_max": r["origin_answers_max"],
                 "sitl_frames_from_pilot_clean_vs_junk": [
                     clean["sitl_frames_from_pilot"],
                     r["sitl_frames_from_pilot"],

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from plume_pilot.bundled_sitl import LOCKSTEP_IDLE_S
 from plume_pilot.campaign.spec import Flight, scenario_yaml
 from plume_pilot.flight import fly_mission
 from plume_pilot.metrics import judge, source_estimate_error_m
@@ -44,8 +45,6 @@ from sim.sitl.world import World
 _IDEAL_TRUTH_HZ = 4.0
 # Extra sim time an orphaned SITL runs before it stops by itself (--duration backstop), s.
 _BACKSTOP_MARGIN_S = 120.0
-# Wall seconds a lockstep SITL waits for a stalled pilot before running on without it.
-LOCKSTEP_IDLE_S = 30.0
 
 # The SITL child dies with its worker (Linux PR_SET_PDEATHSIG), then runs the SITL's
 # command line exactly as SitlProcess's default front end would. A worker stopped while it
