@@ -24,7 +24,7 @@
 #   parameters, sim/sitl/CONTRACT.md "Wind estimate"; neither autopilot flags convergence,
 #   README "Wind as a real vehicle knows it"). Navigating at once, an ArduPilot start flew
 #   its first sweep leg downwind on the first, noisy estimate (training seed 5305).
-# - arrival.dwell_s (off, see the arrival section): arrival also once the upwind edge has
+# - arrival.dwell_s (see the arrival section): arrival also once the upwind edge has
 #   stayed put (within 2 m) for 90 s among readings >= 500: near the source the vehicle
 #   circled it for minutes with exits that never confirmed (training seeds 5302, 5312).
 # - the sensor (one mission for a PID and a MOX sensor): told its rise and decay (the
@@ -60,6 +60,20 @@ arrival:
   confirm_m: 1.0
   edge_offset_m: 0.8
   confirm_pass_m: 2.7
+  # The pass zigzags 2 m either side of the line, and odour met on it more than 1.8 m
+  # (edge_offset_m + confirm_m) upwind of the edge the arrival rested on withdraws the
+  # declaration. The false arrivals of the training seeds are at TI 0.05, 6-17 m out, where
+  # the plume is narrow and the autopilot's wind estimate some 13 degrees off its axis
+  # (seeds 5305, 5308: mean measured wind 13-14 degrees from the true one): the vehicle left
+  # the plume through its side, and a straight pass along the measured wind missed its
+  # continuation. 2 m: twice the 0.9 m a 15-degree error drifts across the wind over the
+  # 3.5 m leash. Closed loop on training seeds 5300-5371 (field.yaml's 72 cells once, the
+  # full loop; with the dwell below), correct/false/missed/none, success r = 2 m:
+  #   before (straight pass, no dwell): 58/3/10/1, 54/72; with both: 62/1/8/1, 58/72
+  # (seed 5305 false 16.7 m -> correct 2.3 m, seed 5310 false -> missed; estimate error > 2 m
+  # in 12 -> 10 flights).
+  confirm_pass_width_m: 2.0
+  withdraw_m: 1.8
   goto_tolerance_m: 0.2
   # Also arrive once the upwind edge has moved <= 2 m upwind for 90 s while readings >= 500
   # keep coming (the newest within lost_s). The max-time misses circle the source for
@@ -73,14 +87,18 @@ arrival:
   # flies differently): dwell_s 45/60/90 x dwell_m 1/2 x dwell_level 40/500/2000, all 94
   # tracks, correct/false/missed/none base 73/11/10/0; 90/2/500 78/11/5/0, 60/1/2000
   # 78/11/5/0, 90/1/500 77/11/6/0, 60/2/500 77/14/3/0, 45/1/None 69/23/2/0.
-  # Off: replayed on the held-out flights of missions/campaign/field_sensors.yaml (seeds
+  # Replayed on the held-out flights of missions/campaign/field_sensors.yaml (seeds
   # 9800-9895, flown without it; PID flights) it declared 6 of the missed flights, 4 of
   # them with estimates 4.0-8.0 m from the source, and moved 2 correct estimates from
-  # 0.3 / 0.8 m to 1.8 / 2.2 m. To re-choose on training seeds with the estimate's error
-  # as a criterion before it is turned on.
-  # dwell_s: 90.0
-  # dwell_m: 2.0
-  # dwell_level: 500.0
+  # 0.3 / 0.8 m to 1.8 / 2.2 m; it was off until re-chosen on training seeds with the
+  # estimate's error as a criterion: replayed on training seeds 5300-5371 (flown without
+  # it) it declares 3 of the 10 missed flights with estimates 0.3-0.7 m from the source
+  # and adds no false arrival (45 s or dwell_level 200 declared earlier and worse: errors
+  # 2.6-10.5 m); one correct estimate moves from 0.3 to 2.5 m. On in the closed loop
+  # above.
+  dwell_s: 90.0
+  dwell_m: 2.0
+  dwell_level: 500.0
 search:
   sweep: {width_m: 30.0, leg_upwind_m: 2.0, speed_m_s: 1.0}
 # The plume-lost sweep turns back downwind 4 m upwind of the most upwind detection, and back

@@ -339,16 +339,24 @@ def test_without_near_level_the_rules_engage_at_the_first_detection():
     assert r.phase is ArrivalPhase.RETURN
 
 
-def test_the_field_mission_is_the_demo_mission_plus_the_sweep_and_the_gate():
+def test_the_field_mission_is_the_demo_mission_plus_the_sweep_the_gate_and_the_pass():
     from plume_common import resources
     from plume_pilot.mission import load_mission
 
     demo = load_mission(resources.resolve("missions/demo.yaml"))
     field = load_mission(resources.resolve("missions/field.yaml"))
     assert field.search.sweep is not None and field.arrival.near_level is not None
-    plain = dataclasses.replace(field.arrival, near_level=None, confirm_level=None, dwell_s=None)
+    plain = dataclasses.replace(
+        field.arrival,
+        near_level=None,
+        confirm_level=None,
+        dwell_s=None,
+        confirm_pass_width_m=None,
+        withdraw_m=None,
+    )
     assert dataclasses.replace(plain, dwell_m=demo.arrival.dwell_m, dwell_level=None) == demo.arrival
     assert demo.arrival.dwell_s is None  # the demo mission declares as it always did
+    assert demo.arrival.confirm_pass_width_m is None and demo.arrival.withdraw_m is None
 
 
 # ------------------------------------------------------------------ the field grid keys

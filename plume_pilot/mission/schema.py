@@ -124,6 +124,12 @@ class Arrival:
     # max_upwind_of_last_detection_m upwind of the edge) before flying back to it: odour met
     # on the pass moves the edge and so the estimate (None: straight to the estimate).
     confirm_pass_m: float | None = None
+    # The confirming pass zigzags this far either side of the line (None: straight). And
+    # odour met on it more than withdraw_m upwind of the edge it was declared on withdraws
+    # the declaration: the navigator tracks on from there (None: the pass only moves the
+    # estimate). A plume left through its side looks like one left upwind.
+    confirm_pass_width_m: float | None = None
+    withdraw_m: float | None = None
     # The rules that read clean air as the plume's upwind end (the leash, the upwind exit,
     # no odour for lost_s) engage only once a reading >= near_level was seen (None: from
     # the first detection). Far downwind the plume is patchy and meanders: its gaps of
@@ -175,8 +181,12 @@ class Arrival:
                 check_positive(n, getattr(self, n))
         if self.upwind_exit_m is not None:
             check_positive("upwind_exit_m", self.upwind_exit_m)
-        if self.confirm_pass_m is not None:
-            check_positive("confirm_pass_m", self.confirm_pass_m)
+        for n in ("confirm_pass_m", "confirm_pass_width_m", "withdraw_m"):
+            if getattr(self, n) is not None:
+                check_positive(n, getattr(self, n))
+        shaped = self.confirm_pass_width_m is not None or self.withdraw_m is not None
+        if self.confirm_pass_m is None and shaped:
+            raise ValueError("confirm_pass_width_m / withdraw_m: need confirm_pass_m (they shape the pass)")
         for n in (
             "max_upwind_of_last_detection_m",
             "return_m",

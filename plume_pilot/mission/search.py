@@ -131,6 +131,8 @@ class PlumeSearch:
             e = a.declared
             assert e is not None  # PASS and GOTO follow a declaration
             return f"arrival: flying to the source estimate N {e.north_m:.1f} E {e.east_m:.1f}"
+        if before is ArrivalPhase.PASS and p is ArrivalPhase.TRACK:
+            return f"arrival withdrawn: odour over {a.cfg.withdraw_m:g} m upwind of the edge it rested on"
         if before in (ArrivalPhase.RETURN, ArrivalPhase.SEEK) and p is ArrivalPhase.TRACK:
             return f"re-entered the plume ({a.n_reentries})" if a.n_reentries else "back to the navigator"
         return f"arrival rule: {p.value}"

@@ -30,6 +30,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from plume_pilot.mission.confirm_pass import pass_waypoints
 from plume_pilot.mission.rules import transit_velocity
 from plume_pilot.mission.schema import Arrival
 
@@ -221,6 +222,8 @@ class ArrivalRule:
         self._dwell_along_m: float | None = None
         self._t_dwell_s = 0.0
         self._t_dwell_strong_s: float | None = None
+        self._declared_edge: Vec2 | None = None  # the edge the newest declaration rests on
+        self._withdrawn = 0  # declarations withdrawn (odour on the pass, withdraw_m)
 
     def engaged(self, t_s: float) -> bool:
         """Whether the near-source rules (leash, upwind exit, lost) are in force at ``t_s``:
@@ -239,8 +242,13 @@ class ArrivalRule:
         return self.phase in (ArrivalPhase.PASS, ArrivalPhase.GOTO)
 
     def on_detection(self, t_s: float, ne_m: Vec2, reading: float) -> None:
-        if self.phase is ArrivalPhase.GOTO:
-            return
+        if self.phase is ArrivalPhase.PASS and self._withdraws(ne_m):
+            # Odour well upwind of the edge declared on: the plume was left through its
+            # side, not its upwind end. Track on from this detection.
+            self.declared, self._dwell_reason, self._target, self._pass_legs = None, None, None, []
+            self.confirmations = 0
+            self._withdrawn += 1
+            self._set(ArrivalPhase.TRACK, t_s)
         if self.phase is ArrivalPhase.PASS:
             # Odour on the pass upwind of the edge: the edge, the estimate and the pass's end
             # move upwind with it (the pass goes on from there, straight upwind).
@@ -251,6 +259,8 @@ class ArrivalRule:
             if self.frame.along_m(after[:2]) < self.frame.along_m(before[:2]):
                 self.declared = self._estimate()
                 self._target, self._pass_legs = self._pass_end(), []
+            return
+        if self.phase is ArrivalPhase.GOTO:
             return
         if self.phase in (ArrivalPhase.RETURN, ArrivalPhase.SEEK):
             self.n_reentries += 1
@@ -263,6 +273,10 @@ class ArrivalRule:
             self._t_dwell_strong_s = t_s
         self.upwind_since_detection_m = 0.0
         self.edge.add(ne_m, reading)
+
+    def _withdraws(self, ne_m: Vec2) -> bool:
+        w, edge = self.cfg.withdraw_m, self._declared_edge
+        return w is not None and edge is not None and self.frame.along_m(edge) - self.frame.along_m(ne_m) > w
 
     @property
     def _dwell_level(self) -> float:
@@ -356,9 +370,14 @@ class ArrivalRule:
         self.declared = self._estimate()
         assert self.declared is not None  # the edge has a detection, so an estimate
         self._target = (self.declared.north_m, self.declared.east_m)
+        edge = self.edge.edge()
+        assert edge is not None  # as the estimate
+        self._declared_edge = (edge[0], edge[1])
         if self.cfg.confirm_pass_m is not None and self.frame.downwind is not None:
             # Through the estimate, then on upwind of it.
-            self._pass_legs = [self._pass_end()]
+            self._pass_legs = pass_waypoints(
+                self._target, self._pass_end(), self.frame.downwind, self.cfg.confirm_pass_width_m
+            )
             self._set(ArrivalPhase.PASS, t_s)
             return
         self._set(ArrivalPhase.GOTO, t_s)
