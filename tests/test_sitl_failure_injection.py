@@ -76,8 +76,8 @@ def test_px4_gps_off_on_the_ground_is_no_failsafe_and_gps_back_in_time_keeps_fly
     "unit, ftype",
     [
         (GPS, mavlink.FAILURE_TYPE_STUCK),  # the simulator knows the unit, not the type
-        (mavlink.FAILURE_UNIT_SENSOR_BARO, OFF),  # handled by PX4 SITL, not modelled here
-        (mavlink.FAILURE_UNIT_SYSTEM_BATTERY, OFF),  # no PX4 module handles it
+        (mavlink.FAILURE_UNIT_SENSOR_GYRO, OFF),  # handled by PX4 SITL, not modelled here
+        (mavlink.FAILURE_UNIT_SYSTEM_RC_SIGNAL, OFF),  # no PX4 module acts on it
     ],
 )
 def test_px4_failures_not_modelled_are_unsupported(unit, ftype):

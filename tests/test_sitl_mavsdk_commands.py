@@ -36,13 +36,14 @@ def test_mavsdk_gyro_calibration_failure_injection_and_manual_control_on_px4(tmp
         progress = [p for r, p in got if r == CalibrationResult.NEXT and p == p]
         assert len(progress) >= 10 and progress == sorted(progress)
 
-        # Failure injection: GPS off/ok accepted, a baro failure unsupported here, and
-        # refused once SYS_FAILURE_EN is 0.
+        # Failure injection: GPS, baro and battery off/ok accepted, the RC signal (no PX4
+        # module acts on it) unsupported, and refused once SYS_FAILURE_EN is 0.
         fail = Failure(system)
-        assert fail.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0) == FailureResult.SUCCESS
-        assert fail.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0) == FailureResult.SUCCESS
+        for unit in (FailureUnit.SENSOR_GPS, FailureUnit.SENSOR_BARO, FailureUnit.SYSTEM_BATTERY):
+            assert fail.inject(unit, FailureType.OFF, 0) == FailureResult.SUCCESS
+            assert fail.inject(unit, FailureType.OK, 0) == FailureResult.SUCCESS
         with pytest.raises(FailureError) as e:
-            fail.inject(FailureUnit.SENSOR_BARO, FailureType.OFF, 0)
+            fail.inject(FailureUnit.SYSTEM_RC_SIGNAL, FailureType.OFF, 0)
         assert e.value.result == FailureResult.UNSUPPORTED
         Param(system).set_param_int("SYS_FAILURE_EN", 0)
         with pytest.raises(FailureError) as e:

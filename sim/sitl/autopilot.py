@@ -211,7 +211,7 @@ class SitlAutopilot:
             (self.ftp, self.log_transfer, self.shell, self.modes.follow, self.telemetry.origin),
         )
         self.failures = FailureInjection(
-            flavour, self.params, self.out, self.clock, self.modes, self.telemetry
+            flavour, self.params, self.out, self.clock, self.modes, self.telemetry, self.battery
         )
         self.commands.failures = self.failures
 

@@ -1,4 +1,8 @@
-"""The battery: linear drain while armed, low / critical warnings, voltage for telemetry."""
+"""The battery: linear drain while armed, low / critical warnings, voltage for telemetry.
+
+Failure injection may force the reported pack empty (PX4's battery simulator) or hold the
+voltage at a value (ArduPilot's SIM_BATT_VOLTAGE); the drain model runs on underneath.
+"""
 
 from __future__ import annotations
 
@@ -17,11 +21,22 @@ class BatteryModel:
         self.pct = params.start_pct
         self.low_sent = False
         self.critical_sent = False
+        self.forced_empty = False  # PX4 FAILURE_UNIT_SYSTEM_BATTERY off
+        self.voltage_override_v: float | None = None  # ArduPilot SIM_BATT_VOLTAGE
 
     @property
     def voltage_v(self) -> float:
         b = self.p
+        if self.forced_empty:
+            return b.voltage_empty_v
+        if self.voltage_override_v is not None:
+            return self.voltage_override_v
         return b.voltage_empty_v + (b.voltage_full_v - b.voltage_empty_v) * self.pct / 100.0
+
+    @property
+    def reported_pct(self) -> float:
+        """Remaining charge as telemetry reports it (0 while forced empty)."""
+        return 0.0 if self.forced_empty else self.pct
 
     @property
     def current_ca(self) -> int:

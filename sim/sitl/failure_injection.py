@@ -9,6 +9,8 @@ for EKF2_NOAID_TOUT, then its position is invalid: no LOCAL_POSITION_NED /
 GLOBAL_POSITION_INT, and a vehicle flying a mode that needs a position descends blind (PX4's
 Descend, reported as AUTO.LAND) or, in POSCTL, falls back to ALTCTL. ArduPilot has no
 handler: UNSUPPORTED. Sources and deviations: sim/sitl/CONTRACT.md "Failure injection".
+The other PX4 units are sim.sitl.failure_units'; ArduPilot's SIM_ parameters (its way of
+injecting failures) are sim.sitl.sim_failures'.
 """
 
 from __future__ import annotations
@@ -16,31 +18,24 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl.attitude_target import LEVEL, AttitudeTarget
+from sim.sitl.failure_units import FailureUnits
 from sim.sitl.modes import PX4_NO_POSITION_MODES, FlavourMode
+from sim.sitl.sim_failures import SimFailures
 
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 DENIED = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 GPS = mavlink.FAILURE_UNIT_SENSOR_GPS
 TYPE_OK, TYPE_OFF = mavlink.FAILURE_TYPE_OK, mavlink.FAILURE_TYPE_OFF
-# Units SimulatorMavlink / FailureInjector handle in PX4 SITL, which this SITL does not model.
-_PX4_HANDLED_NOT_MODELLED = frozenset(
-    {
-        mavlink.FAILURE_UNIT_SENSOR_GYRO,
-        mavlink.FAILURE_UNIT_SENSOR_ACCEL,
-        mavlink.FAILURE_UNIT_SENSOR_MAG,
-        mavlink.FAILURE_UNIT_SENSOR_BARO,
-        mavlink.FAILURE_UNIT_SENSOR_VIO,
-        mavlink.FAILURE_UNIT_SENSOR_AIRSPEED,
-        mavlink.FAILURE_UNIT_SYSTEM_MOTOR,
-    }
-)
 POSITION_STREAMS = ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT")
 
 
 class FailureInjection:
-    def __init__(self, flavour: str, params, out, clock, machine, telemetry) -> None:
+    def __init__(self, flavour: str, params, out, clock, machine, telemetry, battery) -> None:
         self.px4 = flavour == "px4"
+        # PX4: the other units' handlers; ArduPilot: its SIM_ parameters.
+        self.units = FailureUnits(params, out, clock, machine, battery) if self.px4 else None
+        self.sim = None if self.px4 else SimFailures(params, out, clock, machine, battery)
         self.params = params
         self.out = out
         self.clock = clock
@@ -76,26 +71,33 @@ class FailureInjection:
             return DENIED
         if not all(v == v and abs(v) < 1e6 for v in p[:3]):
             return UNSUPPORTED
-        unit, ftype = int(p[0] + 0.5), int(p[1] + 0.5)
+        unit, ftype, instance = (int(v + 0.5) for v in p[:3])
         if unit == GPS and ftype in (TYPE_OFF, TYPE_OK):
             self._gps(ftype == TYPE_OFF)
             return ACCEPTED
-        # GPS stuck/wrong/...: the simulator handles the unit but not the type. The other
-        # sensor and motor units PX4 SITL accepts are not modelled here; units no PX4 module
-        # handles get no answer from PX4 (answered here so clients do not time out).
+        if self.units is not None and self.units.handles(unit):
+            return self.units.command(unit, ftype, instance)
+        # GPS stuck/wrong/...: the simulator handles the unit but not the type. Gyro, accel,
+        # airspeed and VIO, which PX4 SITL accepts, are not modelled here; the RC and MAVLink
+        # signals and the other units no PX4 module acts on (answered so clients do not wait).
         return UNSUPPORTED
 
     def _gps(self, off: bool) -> None:
         if off and self.gps_off_since_us is None:
             self.gps_off_since_us = self.clock.t_us
-            self.out.event("failure_injected", unit="gps", type="off")
+            self.out.event("failure_injected", unit="gps", failure="off")
         elif not off and self.gps_off_since_us is not None:
             self.gps_off_since_us = None
             self.blind = False
-            self.out.event("failure_injected", unit="gps", type="ok")
+            self.out.event("failure_injected", unit="gps", failure="ok")
 
     def tick(self) -> None:
-        """Position lost in the air: the failsafe once, when the estimate goes invalid."""
+        """The units' rules, then position lost in the air: the failsafe once, when the
+        estimate goes invalid."""
+        if self.units is not None:
+            self.units.tick()
+        if self.sim is not None:
+            self.sim.tick()
         m = self.m
         st = m.s
         if self.position_valid or self.blind or not st.armed or st.on_ground:

@@ -260,7 +260,11 @@ class ManualControl:
             return mode not in STICK_MODES and bool(bits & RCL_EXCEPT_AUTO)
         return False
 
-    def _apm_loss(self) -> None:
+    def apm_radio_failsafe(self, timeout_s: float) -> None:
+        """The radio failsafe raised by another input than the stick (SIM_RC_FAIL)."""
+        self._apm_loss(timeout_s)
+
+    def _apm_loss(self, timeout_s: float | None = None) -> None:
         """Copter::failsafe_radio_on_event: FS_THR_ENABLE's action, or disarm when landed,
         or continue where FS_OPTIONS says so."""
         m = self.m
@@ -270,7 +274,7 @@ class ManualControl:
             return
         self.failsafe = True
         opts = int(m.params["FS_OPTIONS"])
-        m.out.event("radio_failsafe", action=fs, timeout_s=self.timeout_s)
+        m.out.event("radio_failsafe", action=fs, timeout_s=self.timeout_s if timeout_s is None else timeout_s)
         landing = m.behaviour is Behaviour.LAND or (m.behaviour is Behaviour.RTL and m.rtl_phase == "land")
         if st.on_ground:
             m.out.statustext(mavlink.MAV_SEVERITY_WARNING, "Radio Failsafe - Disarming")

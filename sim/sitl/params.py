@@ -20,6 +20,7 @@ import math
 import struct
 from dataclasses import dataclass
 
+from sim.sitl.failure_params import ARDUPILOT_FAILURE_PARAMS, PX4_FAILURE_PARAMS
 from sim.sitl.modes import PX4
 from sim.sitl.scenario import Scenario
 
@@ -181,6 +182,7 @@ def build_params(flavour: str, sc: Scenario) -> ParamTable:
         specs.update(_specs(_PX4_MC_ROWS if flavour == PX4 else _ARDUPILOT_MC_ROWS))
     specs.update(_mission_specs(flavour))
     specs.update(_specs(_PX4_STORED if flavour == PX4 else _ARDUPILOT_STORED))
+    specs.update(_specs(PX4_FAILURE_PARAMS if flavour == PX4 else ARDUPILOT_FAILURE_PARAMS))
     for name, s in specs.items():
         s.value = float(s.value)
         if not s.lo <= s.value <= s.hi:

@@ -266,7 +266,7 @@ class TelemetryStreams:
             200,
             mv,
             self.battery.current_ca,
-            int(round(self.battery.pct)),
+            int(round(self.battery.reported_pct)),
             0,
             0,
             0,
@@ -287,7 +287,7 @@ class TelemetryStreams:
             self.battery.current_ca,
             -1,
             -1,
-            int(round(self.battery.pct)),
+            int(round(self.battery.reported_pct)),
         )
 
     def extended_sys_state(self):
