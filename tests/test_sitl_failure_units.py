@@ -7,10 +7,11 @@ parameters"). In process, pymavlink messages, exact sim time."""
 from __future__ import annotations
 
 import math
+import signal
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_util import Harness, scenario
+from sitl_util import Harness, UdpClient, read_truth, scenario
 
 INJECT = mavlink.MAV_CMD_INJECT_FAILURE
 ACCEPTED, UNSUPPORTED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_UNSUPPORTED
@@ -262,3 +263,40 @@ def test_ardupilot_has_no_failure_injection_command_even_for_other_units():
     for unit in (BATTERY, MOTOR, BARO, mavlink.FAILURE_UNIT_SYSTEM_RC_SIGNAL):
         assert h.command(INJECT, unit, OFF) == UNSUPPORTED
     assert not h.ap.battery.forced_empty
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_battery_failure_over_loopback_udp_reaches_battery_status_and_recovers(flavour, tmp_path):
+    """The wire path, a SITL process: PX4's INJECT_FAILURE / ArduPilot's PARAM_SET in, the
+    pack's voltage in BATTERY_STATUS out, back on ok / the old voltage; bad input answered."""
+    truth = tmp_path / "truth.jsonl"
+    c = UdpClient()
+    try:
+        c.start("--autopilot", flavour, "--speed", "4", "--truth", str(truth), tmp_path=tmp_path)
+        c.connect()
+
+        def cell_mv() -> int | None:
+            bs = c.last.get("BATTERY_STATUS")
+            return None if bs is None else bs.voltages[0]
+
+        c.wait(lambda: cell_mv() is not None, 20, "BATTERY_STATUS")
+        normal_mv = cell_mv()
+        if flavour == "px4":
+            assert c.command(INJECT, BATTERY, OFF) == ACCEPTED
+            c.wait(lambda: cell_mv() == 13200, 20, "the empty pack")
+            assert c.command(INJECT, BATTERY, math.nan) == UNSUPPORTED
+            assert c.command(INJECT, BATTERY, OK) == ACCEPTED
+        else:
+            c.send(c.packer.mav.param_set_encode(1, 1, b"SIM_BATT_VOLTAGE", 10.0, REAL32))
+            c.wait(lambda: cell_mv() == 10000, 20, "SIM_BATT_VOLTAGE")
+            c.send(c.packer.mav.param_set_encode(1, 1, b"SIM_RC_FAIL", 5, REAL32))  # refused
+            c.wait(lambda: "PARAM_VALUE" in c.last and c.last["PARAM_VALUE"].param_id == "SIM_RC_FAIL", 20)
+            assert c.last["PARAM_VALUE"].param_value == 0
+            c.send(c.packer.mav.param_set_encode(1, 1, b"SIM_BATT_VOLTAGE", normal_mv / 1000, REAL32))
+        c.wait(lambda: abs(cell_mv() - normal_mv) < 50, 20, "the pack back")
+        c.proc.send_signal(signal.SIGINT)
+        assert c.proc.wait(timeout=20) == 0
+        names = [r["event"] for r in read_truth(truth) if r.get("type") == "event"]
+        assert ("failure_injected" if flavour == "px4" else "sim_param_set") in names
+    finally:
+        c.close()
