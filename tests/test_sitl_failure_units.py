@@ -300,3 +300,15 @@ def test_battery_failure_over_loopback_udp_reaches_battery_status_and_recovers(f
         assert ("failure_injected" if flavour == "px4" else "sim_param_set") in names
     finally:
         c.close()
+
+
+def test_px4_battery_failsafe_already_landing_keeps_landing_without_a_hold():
+    h = Harness(scenario(), "px4")
+    assert h.ap.params.set("COM_LOW_BAT_ACT", 2)[0]
+    h.arm_and_takeoff()
+    assert h.command(mavlink.MAV_CMD_NAV_LAND) == ACCEPTED
+    assert h.run_until(lambda: h.ap.mode.label == "AUTO.LAND", 0.5)
+    assert h.command(INJECT, BATTERY, OFF) == ACCEPTED
+    h.run(1.0)
+    assert h.ap.mode.label == "AUTO.LAND" and [e["action"] for e in h.events("battery_failsafe")] == [2]
+    assert not any("entering Hold" in t for t in h.ap.statustexts)

@@ -144,8 +144,10 @@ class FailureUnits:
             target = FlavourMode.AUTO_LAND
         else:
             return  # Warning: the vehicle flies on
-        if m.blind_descent() is not None:
-            return  # a Descend in force outranks Return / Land (FailsafeBase::getSelectedAction)
+        if m.blind_descent() is not None or m.mode is target:
+            # A Descend in force outranks Return / Land (FailsafeBase::getSelectedAction); in
+            # the action's mode already, there is nothing to switch to.
+            return
         delay_s = self.params["COM_FAIL_ACT_T"]
         if delay_s > 0.1:
             text = f"Failsafe activated: entering Hold for {round(delay_s)} seconds"
