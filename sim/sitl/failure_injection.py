@@ -9,8 +9,8 @@ for EKF2_NOAID_TOUT, then its position is invalid: no LOCAL_POSITION_NED /
 GLOBAL_POSITION_INT, and a vehicle flying a mode that needs a position descends blind (PX4's
 Descend, reported as AUTO.LAND) or, in POSCTL, falls back to ALTCTL. ArduPilot has no
 handler: UNSUPPORTED. Sources and deviations: sim/sitl/CONTRACT.md "Failure injection".
-The other PX4 units are sim.sitl.failure_units'; ArduPilot's SIM_ parameters (its way of
-injecting failures) are sim.sitl.sim_failures'.
+The other PX4 units: sim.sitl.failure_units; ArduPilot's SIM_ parameters (its way of
+injecting failures): sim.sitl.sim_failures.
 """
 
 from __future__ import annotations
