@@ -166,6 +166,7 @@ class SitlAutopilot:
         )
         fl.rtl_start, fl.rtl_velocity = self.modes.rtl_start, self.modes.rtl_target
         fl.request_rtl = lambda: self.modes.set_mode(M.rtl_mode(flavour), "mission")
+        fl.cmds.on_home_changed = lambda: self.out.send(self.telemetry.home_position())  # DO_SET_HOME
         self.modes.mission = fl
         self.fence = Fence(
             flavour,

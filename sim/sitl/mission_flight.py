@@ -4,9 +4,11 @@ next, and what happens at the end. The mode machine asks it for a velocity while
 is a mission mode; it drives the vehicle only through that velocity, as every mode does.
 
 Items: NAV_WAYPOINT, NAV_TAKEOFF, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_LAND,
-NAV_RETURN_TO_LAUNCH in the global frames (relative, absolute; terrain frames are flown as
-relative over the flat ground), converted to local NED through the scenario's home.
-Commands without a position (DO_*, CONDITION_*) are passed over. Rules: CONTRACT.md.
+NAV_RETURN_TO_LAUNCH, NAV_DELAY in the global frames (relative, absolute; terrain frames are
+flown as relative over the flat ground), converted to local NED through the scenario's home.
+Commands without a position (DO_*, CONDITION_*) and DO_JUMP are run as the flavour runs them
+(``mission_commands``): PX4 one by one as the current item, ArduPilot alongside the
+navigation command they precede. Rules: CONTRACT.md.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl.kinematics import KinematicState
+from sim.sitl.mission_commands import MissionCommands, apm_is_nav, px4_rejection
 from sim.sitl.mission_items import Item
 from sim.sitl.mission_protocol import MissionProtocol
 from sim.sitl.modes import PX4
@@ -34,8 +37,13 @@ NAV_CMDS = frozenset(
         C.MAV_CMD_NAV_LOITER_UNLIM,
         C.MAV_CMD_NAV_LAND,
         C.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        C.MAV_CMD_NAV_DELAY,
     }
 )
+# Navigation commands flown as a waypoint: ArduPilot's spline waypoint (its curve is not
+# modelled, its end point is), PX4's loiter-to-altitude on a multicopter.
+AS_WAYPOINT = frozenset({C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_TO_ALT})
+FLOWN = NAV_CMDS | AS_WAYPOINT
 # MISSION_CURRENT mission_state (MISSION_STATE enum).
 NO_MISSION, NOT_STARTED, ACTIVE, PAUSED, COMPLETE = 1, 2, 3, 4, 5
 
@@ -75,6 +83,11 @@ class MissionFlight:
         self.target: tuple[float, float, float] | None = None
         self.reached_us: int | None = None
         self.phase = ""  # "", "land", "rtl"
+        self.cmds = MissionCommands(self.px4, state, params, clock, out, self.item_ne)
+        # ArduPilot: the DO_ / CONDITION_ items run while the current navigation item flies.
+        self.pending: list[Item] = []
+        self.pending_started = False
+        self.rejection: str | None = None  # PX4: the feasibility check refused the mission
         protocol.on_changed = self.on_store_changed
         protocol.on_set_current = self._on_set_current
         protocol.mission_state = self.mission_state
@@ -90,12 +103,14 @@ class MissionFlight:
         return 0 if self.px4 else 1  # ArduPilot's item 0 is home
 
     def has_mission(self) -> bool:
-        return any(it.command in NAV_CMDS for it in self.items[self.first_seq :])
+        if self.rejection is not None:
+            return False
+        return any(it.command in FLOWN for it in self.items[self.first_seq :])
 
     def starts_with_takeoff(self) -> bool:
         """ArduPilot AP_Mission::starts_with_takeoff_cmd: the first nav command is a take-off."""
         for it in self.items[self.first_seq :]:
-            if it.command in NAV_CMDS:
+            if apm_is_nav(it.command):
                 return it.command == C.MAV_CMD_NAV_TAKEOFF
         return False
 
@@ -112,7 +127,13 @@ class MissionFlight:
         if mtype == 0:
             self.started = self.finished = False
             self.seq = -1
-            if self.active:
+            self.cmds.reset()
+            self.rejection = px4_rejection(self.items) if self.px4 else None
+            if self.rejection is not None:
+                self.out.statustext(C.MAV_SEVERITY_CRITICAL, self.rejection)
+                if self.active:  # MissionBase::update_mission: no valid mission
+                    self._finish("No valid mission available, loitering")
+            elif self.active:
                 self._begin(self.protocol.current_seq)
 
     def _on_set_current(self, seq: int) -> None:
@@ -128,6 +149,7 @@ class MissionFlight:
         self.active = True
         if self.finished:
             self.finished = False
+            self.cmds.reset()  # jump counts, speeds: PX4 resetMissionJumpCounter, AP reset()
             self.protocol.advance(self.first_seq)
         if self.seq < 0 or self.seq != self.protocol.current_seq:
             self._begin(max(self.protocol.current_seq, self.first_seq))
@@ -137,16 +159,36 @@ class MissionFlight:
 
     def _begin(self, seq: int) -> None:
         items = self.items
-        while seq < len(items) and items[seq].command not in NAV_CMDS:
-            seq += 1  # DO_/CONDITION_ items: passed over
-        if seq >= len(items):
-            self._finish()
-            return
+        self.pending, self.pending_started = [], False  # AP: the running DO_ item is dropped
+        while True:
+            found = self.cmds.resolve(items, seq)  # jumps followed and counted
+            if found is None:
+                self._finish()
+                return
+            seq, it = found, items[found]
+            if it.command in FLOWN or (not self.px4 and apm_is_nav(it.command)):
+                break
+            if self.px4:  # MissionBase: current, issued, reached at once
+                self.protocol.advance(seq)
+                self.cmds.start(it)
+                self._item_reached(seq)
+            else:  # AP_Mission: run while the next navigation command flies
+                self.pending.append(it)
+            seq += 1
+        prev = self.target
         self.seq, self.reached_us, self.phase = seq, None, ""
         self.protocol.advance(seq)
-        it = items[seq]
+        self.cmds.nav_started()
         n, e, d = self.item_ned(it)
-        if it.command == C.MAV_CMD_NAV_TAKEOFF:
+        if it.command not in FLOWN:  # an ArduPilot navigation command not modelled
+            self.out.event("mission_item_not_flown", seq=seq, command=it.command)
+            n, e, d = self.s.pos[0], self.s.pos[1], self.s.pos[2]
+        elif it.command == C.MAV_CMD_NAV_DELAY:
+            # Holds where the previous item sent it (no position of its own).
+            n, e, d = prev if prev is not None else (self.s.pos[0], self.s.pos[1], self.s.pos[2])
+            if not self.px4:  # ArduCopter ModeAuto::do_nav_delay
+                self.out.statustext(C.MAV_SEVERITY_INFO, f"Delaying {int(max(it.param1, 0.0))} sec")
+        elif it.command == C.MAV_CMD_NAV_TAKEOFF:
             n, e = self.s.pos[0], self.s.pos[1]  # straight up, wherever it stands
         elif it.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self.phase = "rtl"
@@ -161,11 +203,13 @@ class MissionFlight:
         self.target = (n, e, d)
         self.started = True
 
-    def _finish(self) -> None:
+    def _finish(self, text: str = "") -> None:
         self.finished, self.phase = True, ""
+        self.pending = []
         self.target = (self.s.pos[0], self.s.pos[1], self.s.pos[2])
         if self.px4:  # MissionBase::setEndOfMissionItems
-            text = "Mission finished, landed" if self.s.on_ground else "Mission finished, loitering"
+            if not text:
+                text = "Mission finished, landed" if self.s.on_ground else "Mission finished, loitering"
             self.out.statustext(C.MAV_SEVERITY_INFO, text)
         self.out.event("mission_finished", seq=self.seq)
 
@@ -198,6 +242,8 @@ class MissionFlight:
         p = st.pos
         if not st.armed:
             return 0.0, 0.0, 0.0
+        if self.pending:
+            self._run_pending()
         if self.phase == "rtl" and not self.px4:
             v = self.rtl_velocity(tau)
             if st.on_ground and st.flown_since_arm:
@@ -211,13 +257,36 @@ class MissionFlight:
         if self.phase == "land" and not self.finished:
             if st.on_ground and st.flown_since_arm:
                 self._reached()
-            return (tn - p[0]) / tau, (te - p[1]) / tau, self.params.land_speed_m_s
+            vn, ve, _ = self.cmds.limit(((tn - p[0]) / tau, (te - p[1]) / tau, 0.0))
+            return vn, ve, self.params.land_speed_m_s
         if not self.finished:
             self._check_reached()
         if self.target is None:  # handed over to RTL (PX4): the RTL mode flies from the next step
             return 0.0, 0.0, 0.0
         tn, te, td = self.target
-        return (tn - p[0]) / tau, (te - p[1]) / tau, (td - p[2]) / tau
+        return self.cmds.limit(((tn - p[0]) / tau, (te - p[1]) / tau, (td - p[2]) / tau))
+
+    def yaw_rate(self) -> float:
+        """The yaw rate the mission asks for (CONDITION_YAW, a region of interest), rad/s."""
+        return self.cmds.yaw_rate() if self.active and self.s.armed else 0.0
+
+    def _run_pending(self) -> None:
+        """AP_Mission::update: start the next DO_ / CONDITION_ item, verify the running one
+        (ArduCopter ModeAuto::verify_command, which reports each verified item reached)."""
+        while self.pending:
+            it = self.pending[0]
+            if not self.pending_started:
+                self.cmds.start(it)
+                self.pending_started = True
+            if not self.cmds.done(it):
+                return
+            self.pending.pop(0)
+            self.pending_started = False
+            self._item_reached(it.seq)
+
+    def _item_reached(self, seq: int) -> None:
+        self.protocol.reached(seq)
+        self.out.event("mission_item_reached", seq=seq)
 
     def _check_reached(self) -> None:
         it = self.items[self.seq]
@@ -226,7 +295,9 @@ class MissionFlight:
         p = self.s.pos
         dxy, dz = math.hypot(tn - p[0], te - p[1]), abs(td - p[2])
         if self.reached_us is None:
-            if it.command == C.MAV_CMD_NAV_TAKEOFF:
+            if it.command not in FLOWN or it.command == C.MAV_CMD_NAV_DELAY:
+                ok = True  # only the time counts (MissionBlock NAV_CMD_DELAY)
+            elif it.command == C.MAV_CMD_NAV_TAKEOFF:
                 ok = self._takeoff_reached(it, td, dxy, dz)
             elif self.px4:
                 # MissionBase is_mission_item_reached_or_completed: item param2 (if set) or
@@ -244,7 +315,8 @@ class MissionFlight:
             self.reached_us = self.clock.t_us
         if it.command == C.MAV_CMD_NAV_LOITER_UNLIM:
             return  # never completes: holds there
-        hold_s = it.param1 if it.command in (C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_LOITER_TIME) else 0.0
+        hold_cmds = (C.MAV_CMD_NAV_WAYPOINT, C.MAV_CMD_NAV_LOITER_TIME, C.MAV_CMD_NAV_DELAY)
+        hold_s = it.param1 if it.command in hold_cmds else 0.0
         if not math.isfinite(hold_s) or hold_s < 0:
             hold_s = 0.0
         if self.clock.t_us - self.reached_us >= hold_s * 1e6:
@@ -263,8 +335,7 @@ class MissionFlight:
 
     def _reached(self) -> None:
         seq = self.seq
-        self.protocol.reached(seq)
-        self.out.event("mission_item_reached", seq=seq)
+        self._item_reached(seq)
         if not self.px4:
             self.out.statustext(C.MAV_SEVERITY_INFO, f"Reached command #{seq}")
         self._begin(seq + 1)

@@ -124,11 +124,10 @@ class ModeMachine:
         self.hold_ned = list(st.pos)
         self.braking = st.in_air
         self.manual.reset_holds()
-        if self.mission is not None:
-            if old.behaviour is Behaviour.MISSION:
-                self.mission.stop()
-            if beh is Behaviour.MISSION:
-                self.mission.start()
+        if self.mission is not None and old.behaviour is Behaviour.MISSION:
+            self.mission.stop()
+        if self.mission is not None and beh is Behaviour.MISSION:
+            self.mission.start()
         if beh is Behaviour.LAND:
             self.land_ne = (st.pos[0], st.pos[1])
         elif beh is Behaviour.RTL:
@@ -348,9 +347,7 @@ class ModeMachine:
         st = self.s
         if st.armed and st.on_ground:
             if self.px4:
-                delay = (
-                    self.params["COM_DISARM_LAND"] if st.flown_since_arm else self.params["COM_DISARM_PRFLT"]
-                )
+                delay = self.params["COM_DISARM_LAND" if st.flown_since_arm else "COM_DISARM_PRFLT"]
             else:
                 delay = 1.0 if (st.flown_since_arm and beh is Behaviour.LAND) else self.params["DISARM_DELAY"]
             if delay > 0 and t_us - st.ground_since_us > delay * 1e6:
@@ -486,6 +483,8 @@ class ModeMachine:
                 return err / 0.3
             if sp.yaw_rate_rad_s is not None:
                 return sp.yaw_rate_rad_s
+        if self.behaviour is Behaviour.MISSION and self.mission is not None:
+            return self.mission.yaw_rate()  # CONDITION_YAW, DO_SET_ROI
         return 0.0
 
     def landed_state(self) -> int:
