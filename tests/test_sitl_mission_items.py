@@ -308,17 +308,57 @@ def test_unsupported_items_are_refused_at_upload_as_each_flavour_does():
 
 
 def test_ardupilot_navigation_item_not_modelled_is_passed_over_not_hung():
-    """LOITER_TURNS is accepted (AP_Mission converts it) but not flown here: it is reported
-    reached at once and the mission goes on."""
+    """NAV_GUIDED_ENABLE is accepted (AP_Mission converts it) but not flown here: reported
+    reached at once (as Copter's verify_nav_guided_enable does for param1 0), then on."""
     h = Harness(flavour="ardupilot")
     h.run(0.1)
     p = Plan(h)
     p.takeoff()
-    lt = p.add(lambda s: item(s, M.MAV_CMD_NAV_LOITER_TURNS, *h.ap.latlon(p.n0 + 5, p.e0), 5.0, p1=2.0))
+    g = p.add(lambda s: item(s, M.MAV_CMD_NAV_GUIDED_ENABLE, 0.0, 0.0, 0.0, frame=MISSION_FRAME))
     w = p.wp(10, 0)
     _fly(h, p, 60.0)
+    assert _reached(h) == [1, g, w]
+    assert [e["seq"] for e in h.events("mission_item_not_flown")] == [g]
+
+
+@pytest.mark.parametrize("ccw", [False, True])
+def test_ardupilot_loiter_turns_flies_to_the_edge_then_circles_n_turns(ccw):
+    h = Harness(flavour="ardupilot")
+    h.run(0.1)
+    p = Plan(h)
+    p.takeoff()
+    centre = (25.0, 0.0)
+    radius = 8.0
+    lat, lon = h.ap.latlon(p.n0 + centre[0], p.e0 + centre[1])
+    r3 = -radius if ccw else radius
+    lt = p.add(lambda s: item(s, M.MAV_CMD_NAV_LOITER_TURNS, lat, lon, 5.0, p1=2.0, p3=r3))
+    w = p.wp(0, 0)
+    ap = h.ap
+    track: list[tuple[float, float, float]] = []  # t, north, east about the centre
+
+    def sample() -> None:
+        if ap.mission.current_seq == lt:
+            track.append((ap.t_s, ap.pos[0] - p.n0 - centre[0], ap.pos[1] - p.e0 - centre[1]))
+
+    _fly(h, p, 200.0, sample)
     assert _reached(h) == [1, lt, w]
-    assert [e["seq"] for e in h.events("mission_item_not_flown")] == [lt]
+    # The start is 25 m south of the centre: the closest point of the circle, flown to
+    # first, is due south of it.
+    on_circle = [(t, n, e) for t, n, e in track if abs(math.hypot(n, e) - radius) < 0.6]
+    t_edge, n_edge, e_edge = on_circle[0]
+    assert n_edge == pytest.approx(-radius, abs=0.6) and abs(e_edge) < 0.5
+    circling = [(t, n, e) for t, n, e in track if t >= t_edge + 3.0]
+    assert all(abs(math.hypot(n, e) - radius) < 0.6 for _, n, e in circling)
+    # The angle flown: two turns, in the item's direction (clockwise seen from above:
+    # north towards east, bearing increasing).
+    total = 0.0
+    for (_, n0, e0), (_, n1, e1) in zip(track, track[1:], strict=False):
+        if math.hypot(n0, e0) > radius - 1.0:
+            total += (math.atan2(e1, n1) - math.atan2(e0, n0) + math.pi) % (2 * math.pi) - math.pi
+    turns = total / (2 * math.pi)
+    assert turns == pytest.approx(-2.0 if ccw else 2.0, abs=0.15)
+    # At CIRCLE_RATE 20 deg/s (8 m: within min(WPNAV_SPEED, sqrt(0.5 accel r)) / r): 36 s.
+    assert track[-1][0] - t_edge == pytest.approx(36.0, abs=2.5)
 
 
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])

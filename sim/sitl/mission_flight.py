@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl.kinematics import KinematicState
+from sim.sitl.mission_circle import LoiterTurns
 from sim.sitl.mission_commands import MissionCommands, apm_is_nav, px4_rejection
 from sim.sitl.mission_items import Item
 from sim.sitl.mission_protocol import MissionProtocol
@@ -43,7 +44,8 @@ NAV_CMDS = frozenset(
 # Navigation commands flown as a waypoint: ArduPilot's spline waypoint (its curve is not
 # modelled, its end point is), PX4's loiter-to-altitude on a multicopter.
 AS_WAYPOINT = frozenset({C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_TO_ALT})
-FLOWN = NAV_CMDS | AS_WAYPOINT
+# ArduPilot's LOITER_TURNS (mission_circle; PX4 refuses it at upload).
+FLOWN = NAV_CMDS | AS_WAYPOINT | {C.MAV_CMD_NAV_LOITER_TURNS}
 # MISSION_CURRENT mission_state (MISSION_STATE enum).
 NO_MISSION, NOT_STARTED, ACTIVE, PAUSED, COMPLETE = 1, 2, 3, 4, 5
 
@@ -88,6 +90,7 @@ class MissionFlight:
         self.pending: list[Item] = []
         self.pending_started = False
         self.rejection: str | None = None  # PX4: the feasibility check refused the mission
+        self.circle: LoiterTurns | None = None  # the LOITER_TURNS being flown
         protocol.on_changed = self.on_store_changed
         protocol.on_set_current = self._on_set_current
         protocol.mission_state = self.mission_state
@@ -176,7 +179,7 @@ class MissionFlight:
                 self.pending.append(it)
             seq += 1
         prev = self.target
-        self.seq, self.reached_us, self.phase = seq, None, ""
+        self.seq, self.reached_us, self.phase, self.circle = seq, None, "", None
         self.protocol.advance(seq)
         self.cmds.nav_started()
         n, e, d = self.item_ned(it)
@@ -188,6 +191,11 @@ class MissionFlight:
             n, e, d = prev if prev is not None else (self.s.pos[0], self.s.pos[1], self.s.pos[2])
             if not self.px4:  # ArduCopter ModeAuto::do_nav_delay
                 self.out.statustext(C.MAV_SEVERITY_INFO, f"Delaying {int(max(it.param1, 0.0))} sec")
+        elif it.command == C.MAV_CMD_NAV_LOITER_TURNS:
+            pr = self.params
+            r0, rate = pr["CIRCLE_RADIUS"] / 100.0, pr["CIRCLE_RATE"]
+            self.circle = LoiterTurns(it, (n, e, d), self.s.pos, self.s.yaw_rad, r0, rate)
+            n, e, d = self.circle.edge  # flown to first, as a waypoint
         elif it.command == C.MAV_CMD_NAV_TAKEOFF:
             n, e = self.s.pos[0], self.s.pos[1]  # straight up, wherever it stands
         elif it.command == C.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -259,6 +267,13 @@ class MissionFlight:
                 self._reached()
             vn, ve, _ = self.cmds.limit(((tn - p[0]) / tau, (te - p[1]) / tau, 0.0))
             return vn, ve, self.params.land_speed_m_s
+        c = self.circle
+        if c is not None and not c.to_edge and not self.finished:
+            if c.done():
+                self._reached()
+                return self.velocity(tau)  # the next item, from this step
+            speed = self.cmds.speed_xy_m_s or self.params.max_speed_m_s
+            return self.cmds.limit(c.velocity(p, tau, speed, self.params.max_accel_m_s2))
         if not self.finished:
             self._check_reached()
         if self.target is None:  # handed over to RTL (PX4): the RTL mode flies from the next step
@@ -311,6 +326,9 @@ class MissionFlight:
             else:  # AC_WPNav::reached_wp_destination: within WPNAV_RADIUS
                 ok = math.hypot(dxy, dz) <= self.params["WPNAV_RADIUS"] / 100.0
             if not ok:
+                return
+            if self.circle is not None:  # at the edge: circle from here (verify_circle)
+                self.circle.start_circling(self.s.pos)
                 return
             self.reached_us = self.clock.t_us
         if it.command == C.MAV_CMD_NAV_LOITER_UNLIM:

@@ -257,6 +257,9 @@ def _mission_specs(flavour: str) -> dict[str, _Spec]:
         "FENCE_ENABLE": _Spec(0.0, 0.0, 1.0, mav_type=I8),  # AC_Fence.cpp: off until enabled
         "FENCE_TYPE": _Spec(7.0, 0.0, 15.0, mav_type=I8),  # max altitude | circle | polygons
         "FENCE_ACTION": _Spec(1.0, 0.0, 5.0, mav_type=I8),  # RTL or Land
+        # AC_Circle.h defaults, read by mission_circle (LOITER_TURNS): cm, deg/s (> 0 cw).
+        "CIRCLE_RADIUS": _Spec(1000.0, 0.0, 200000.0),
+        "CIRCLE_RATE": _Spec(20.0, -90.0, 90.0),
     }
 
 
