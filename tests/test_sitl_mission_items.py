@@ -163,6 +163,30 @@ def test_ardupilot_jump_forever_and_to_a_missing_target():
     assert _reached(h2) == [t]
 
 
+def test_a_loop_of_commands_only_neither_hangs_nor_crashes():
+    """PX4: 500 jumps over a DO_CHANGE_SPEED alone, one pass over the mission per step, then
+    the waypoint; ArduPilot: a forever loop without a navigation command ends the mission
+    (AP_Mission::advance_current_nav_cmd gives up after 255 items)."""
+    h = Harness(flavour="px4")
+    h.run(0.1)
+    p = Plan(h)
+    t = p.takeoff()
+    cs = p.do(M.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=3.0)
+    p.do(M.MAV_CMD_DO_JUMP, p1=float(cs), p2=500.0)
+    w = p.wp(10, 0)
+    _fly(h, p, 120.0)
+    assert _reached(h) == [t] + [cs] * 501 + [w]
+    h = Harness(flavour="ardupilot")
+    h.run(0.1)
+    p = Plan(h)
+    t = p.takeoff()
+    cs = p.do(M.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=3.0)
+    p.do(M.MAV_CMD_DO_JUMP, p1=float(cs), p2=-1.0)
+    p.wp(10, 0)
+    _fly(h, p, 60.0)
+    assert _reached(h) == [t]
+
+
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
 def test_nav_delay_holds_at_the_last_waypoint_for_its_time(flavour):
     h = Harness(flavour=flavour)

@@ -41,6 +41,7 @@ PX4_FEASIBLE = frozenset(
 # AP_Mission::get_next_cmd gives up after this many jumps in one search.
 APM_MAX_JUMP_LOOPS = 64
 APM_JUMP_FOREVER = -1  # AP_MISSION_JUMP_REPEAT_FOREVER
+PX4_MAX_REPEAT = 65535
 # ArduCopter ModeAuto::verify_yaw: within 2 degrees of the target heading.
 APM_YAW_DONE_RAD = math.radians(2.0)
 YAW_TAU_S = 0.3  # the heading error -> yaw rate time constant the other modes use
@@ -103,6 +104,8 @@ class MissionCommands:
             if it.command != JUMP:
                 return seq
             target, times = int(it.param1), int(it.param2) if math.isfinite(it.param2) else 0
+            if self.px4:
+                times = min(times, PX4_MAX_REPEAT)  # do_jump_repeat_count is a uint16
             lo = 0 if self.px4 else 1  # AP_Mission: target 0 (home) is invalid
             if not lo <= target < len(items):
                 return None

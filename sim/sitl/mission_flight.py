@@ -46,6 +46,7 @@ NAV_CMDS = frozenset(
 AS_WAYPOINT = frozenset({C.MAV_CMD_NAV_SPLINE_WAYPOINT, C.MAV_CMD_NAV_LOITER_TO_ALT})
 # ArduPilot's LOITER_TURNS (mission_circle; PX4 refuses it at upload).
 FLOWN = NAV_CMDS | AS_WAYPOINT | {C.MAV_CMD_NAV_LOITER_TURNS}
+APM_MAX_ADVANCE = 255  # AP_Mission::advance_current_nav_cmd max_loops
 # MISSION_CURRENT mission_state (MISSION_STATE enum).
 NO_MISSION, NOT_STARTED, ACTIVE, PAUSED, COMPLETE = 1, 2, 3, 4, 5
 
@@ -91,6 +92,7 @@ class MissionFlight:
         self.pending_started = False
         self.rejection: str | None = None  # PX4: the feasibility check refused the mission
         self.circle: LoiterTurns | None = None  # the LOITER_TURNS being flown
+        self.resume_seq: int | None = None  # PX4: commands left for the next step
         protocol.on_changed = self.on_store_changed
         protocol.on_set_current = self._on_set_current
         protocol.mission_state = self.mission_state
@@ -163,10 +165,18 @@ class MissionFlight:
     def _begin(self, seq: int) -> None:
         items = self.items
         self.pending, self.pending_started = [], False  # AP: the running DO_ item is dropped
+        self.resume_seq = None
+        # PX4 runs one item per navigator cycle: at most one pass over the mission per step,
+        # then on at the next. AP_Mission::advance_current_nav_cmd gives up after 255 items.
+        budget = len(items) + 1 if self.px4 else APM_MAX_ADVANCE
         while True:
             found = self.cmds.resolve(items, seq)  # jumps followed and counted
-            if found is None:
+            budget -= 1
+            if found is None or (budget < 0 and not self.px4):
                 self._finish()
+                return
+            if budget < 0:
+                self.resume_seq, self.target = found, (self.s.pos[0], self.s.pos[1], self.s.pos[2])
                 return
             seq, it = found, items[found]
             if it.command in FLOWN or (not self.px4 and apm_is_nav(it.command)):
@@ -250,6 +260,11 @@ class MissionFlight:
         p = st.pos
         if not st.armed:
             return 0.0, 0.0, 0.0
+        if self.resume_seq is not None:
+            self._begin(self.resume_seq)
+        if self.resume_seq is not None and self.target is not None:  # still holding for them
+            hn, he, hd = self.target
+            return self.cmds.limit(((hn - p[0]) / tau, (he - p[1]) / tau, (hd - p[2]) / tau))
         if self.pending:
             self._run_pending()
         if self.phase == "rtl" and not self.px4:
