@@ -398,3 +398,27 @@ def test_do_set_roi_location_turns_the_vehicle_to_face_it(flavour):
     p.add(lambda s: item(s, M.MAV_CMD_NAV_LOITER_TIME, *h.ap.latlon(p.n0, p.e0), 5.0, p1=5.0))
     _fly(h, p, 60.0)
     assert math.degrees(h.ap.yaw_rad) == pytest.approx(-90.0, abs=2.0)
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_parameters_neither_crash_nor_hang(flavour, bad):
+    """Every command flown here with NaN / infinite params: the mission goes on past them
+    (a jump with no target that exists ends it, as a jump out of the mission does)."""
+    h = Harness(flavour=flavour)
+    h.run(0.1)
+    p = Plan(h)
+    p.takeoff()
+    cmds = [M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_SET_ROI, M.MAV_CMD_NAV_DELAY]
+    if flavour == "ardupilot":
+        cmds += [M.MAV_CMD_CONDITION_DELAY, M.MAV_CMD_CONDITION_YAW]
+    for cmd in cmds:
+        p.do(cmd, p1=bad, p2=bad, p3=bad, p4=bad)
+    w = p.wp(8, 0)
+    if flavour == "ardupilot":  # LOITER_TURNS needs a place (a finite altitude)
+        lat, lon = h.ap.latlon(p.n0 + 8, p.e0)
+        p.add(lambda s: item(s, M.MAV_CMD_NAV_LOITER_TURNS, lat, lon, 5.0, p1=bad, p2=bad, p3=bad))
+    p.do(M.MAV_CMD_DO_JUMP, p1=bad, p2=bad)
+    w2 = p.wp(0, 0)
+    _fly(h, p, 120.0)
+    assert w in _reached(h) and w2 not in _reached(h)

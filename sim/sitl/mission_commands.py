@@ -103,7 +103,7 @@ class MissionCommands:
             it = items[seq]
             if it.command != JUMP:
                 return seq
-            target, times = int(it.param1), int(it.param2) if math.isfinite(it.param2) else 0
+            target, times = int(finite(it.param1, -1.0)), int(finite(it.param2))
             if self.px4:
                 times = min(times, PX4_MAX_REPEAT)  # do_jump_repeat_count is a uint16
             lo = 0 if self.px4 else 1  # AP_Mission: target 0 (home) is invalid
@@ -143,7 +143,7 @@ class MissionCommands:
         cmd = it.command
         if cmd == C.MAV_CMD_CONDITION_DELAY:
             assert self.cond_start_us is not None  # started first
-            return self.clock.t_us - self.cond_start_us > max(it.param1, 0.0) * 1e6
+            return self.clock.t_us - self.cond_start_us > max(finite(it.param1), 0.0) * 1e6
         if cmd == C.MAV_CMD_CONDITION_YAW:
             if self.yaw_target_rad is None:
                 return True
@@ -154,13 +154,13 @@ class MissionCommands:
         """PX4 Navigator VEHICLE_CMD_DO_CHANGE_SPEED: param2 > 0 is the cruise speed whatever
         the speed type, else the default again. ArduCopter ModeAuto::do_change_speed: param2
         > 0 only; type 2 climb, 3 descent, else horizontal; <= 0 changes nothing."""
-        v = it.param2 if math.isfinite(it.param2) else 0.0
+        v = finite(it.param2)
         if self.px4:
             self.speed_xy_m_s = v if v > 1.2e-7 else None
             return
         if v <= 0:
             return
-        kind = int(it.param1) if math.isfinite(it.param1) else 0
+        kind = int(finite(it.param1))
         if kind == C.SPEED_TYPE_CLIMB_SPEED:
             self.speed_up_m_s = v
         elif kind == C.SPEED_TYPE_DESCENT_SPEED:
@@ -187,7 +187,8 @@ class MissionCommands:
         """Face a location (PX4 MissionBase::heading_sp_update with MIS_MNT_YAW_CTL 0;
         ArduCopter ModeAuto::do_roi, auto_yaw.set_roi). DO_SET_ROI modes other than a
         location, and a zero location, clear it."""
-        roi_location = it.command == C.MAV_CMD_DO_SET_ROI_LOCATION or int(it.param1) == C.MAV_ROI_LOCATION
+        mode = int(finite(it.param1))
+        roi_location = it.command == C.MAV_CMD_DO_SET_ROI_LOCATION or mode == C.MAV_ROI_LOCATION
         if roi_location and it.is_global and not (it.x == 0 and it.y == 0):
             self.roi_ne = self.item_ne(it)
         else:
@@ -197,7 +198,7 @@ class MissionCommands:
         """ArduCopter ModeAuto::do_yaw -> auto_yaw.set_fixed_yaw(angle, rate, direction,
         relative): param1 deg, param2 deg/s (0: the vehicle's), param3 -1 ccw / 1 cw,
         param4 1 relative."""
-        angle = math.radians(it.param1 if math.isfinite(it.param1) else 0.0)
+        angle = math.radians(finite(it.param1))
         if it.param4 > 0:
             sign = -1.0 if it.param3 < 0 else 1.0
             target = self.s.yaw_rad + sign * angle
@@ -241,6 +242,12 @@ class MissionCommands:
         if rmax is not None:
             rate = max(-rmax, min(rate, rmax))
         return rate
+
+
+def finite(v: float, default: float = 0.0) -> float:
+    """A parameter as a number to compute with: NaN and infinities (which the flavours'
+    integer casts do not define) are taken as ``default``."""
+    return v if math.isfinite(v) else default
 
 
 def _wrap(a: float) -> float:

@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl.kinematics import KinematicState
 from sim.sitl.mission_circle import LoiterTurns
-from sim.sitl.mission_commands import MissionCommands, apm_is_nav, px4_rejection
+from sim.sitl.mission_commands import MissionCommands, apm_is_nav, finite, px4_rejection
 from sim.sitl.mission_items import Item
 from sim.sitl.mission_protocol import MissionProtocol
 from sim.sitl.modes import PX4
@@ -200,7 +200,7 @@ class MissionFlight:
             # Holds where the previous item sent it (no position of its own).
             n, e, d = prev if prev is not None else (self.s.pos[0], self.s.pos[1], self.s.pos[2])
             if not self.px4:  # ArduCopter ModeAuto::do_nav_delay
-                self.out.statustext(C.MAV_SEVERITY_INFO, f"Delaying {int(max(it.param1, 0.0))} sec")
+                self.out.statustext(C.MAV_SEVERITY_INFO, f"Delaying {int(max(finite(it.param1), 0.0))} sec")
         elif it.command == C.MAV_CMD_NAV_LOITER_TURNS:
             pr = self.params
             r0, rate = pr["CIRCLE_RADIUS"] / 100.0, pr["CIRCLE_RATE"]
