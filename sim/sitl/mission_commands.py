@@ -176,7 +176,7 @@ class MissionCommands:
         if here:
             n, e = self.s.pos[0], self.s.pos[1]
         elif it.x == 0 and it.y == 0:
-            return  # PX4: no finite place given; nothing set
+            return  # a zero place: ignored here (PX4 would take 0 N 0 E; CONTRACT.md)
         else:
             n, e = self.item_ne(it)
         self.s.home_ned = (n, e, self.s.home_ned[2])
