@@ -422,3 +422,76 @@ def test_non_finite_parameters_neither_crash_nor_hang(flavour, bad):
     w2 = p.wp(0, 0)
     _fly(h, p, 120.0)
     assert w in _reached(h) and w2 not in _reached(h)
+
+
+class _OverUdp:
+    """mission_util's transfer interface over a ``UdpClient`` (waits are on messages)."""
+
+    def __init__(self, c) -> None:
+        self.c = c
+        self.mark = 0
+
+    def send(self, msg) -> None:
+        self.mark = len(self.c.log)
+        self.c.send(msg)
+
+    def wait(self, pred, max_s: float = 10.0):
+        found: list = []
+
+        def seen() -> bool:
+            found.extend(m for _, m in self.c.log[self.mark :] if pred(m))
+            return bool(found)
+
+        self.c.wait(seen, 60.0, "a mission-protocol answer")
+        return found[0]
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_survey_plan_over_udp_in_lockstep(flavour, tmp_path):
+    """The SITL process in --lockstep, the plan uploaded over UDP: a speed change and a jump
+    come back in MISSION_ITEM_REACHED order as each flavour reports them."""
+    from sitl_util import UdpClient
+
+    c = UdpClient()
+    try:
+        c.start("--lockstep", "--lockstep-idle-s", "60", "--autopilot", flavour, tmp_path=tmp_path)
+        c.stream = (0.0, 0.0, 0.0)  # echoes vehicle time: the SITL runs as fast as the client
+        c.connect()
+        c.wait(lambda: "GLOBAL_POSITION_INT" in c.last, 20, "a position")
+        gp = c.last["GLOBAL_POSITION_INT"]
+        lat0, lon0 = gp.lat * 1e-7, gp.lon * 1e-7
+        r = 6378137.0
+
+        def at(dn: float, de: float) -> tuple[float, float]:
+            return lat0 + math.degrees(dn / r), lon0 + math.degrees(de / (r * math.cos(math.radians(lat0))))
+
+        items = [] if flavour == "px4" else [item(0, M.MAV_CMD_NAV_WAYPOINT, lat0, lon0, 0.0)]
+        k = len(items)
+        items += [
+            item(k, M.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 5.0),
+            item(k + 1, M.MAV_CMD_NAV_WAYPOINT, *at(15, 0), 5.0, p2=1.0),
+            _do(k + 2, M.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=2.0),
+            item(k + 3, M.MAV_CMD_NAV_WAYPOINT, *at(15, 15), 5.0, p2=1.0),
+            _do(k + 4, M.MAV_CMD_DO_JUMP, p1=float(k + 1), p2=1.0),
+            item(k + 5, M.MAV_CMD_NAV_WAYPOINT, *at(0, 15), 5.0, p2=1.0),
+        ]
+        assert upload(_OverUdp(c), items).type == M.MAV_MISSION_ACCEPTED
+        c.wait(lambda: c.vehicle_ms > 2000, 30, "pre-arm")
+        if flavour == "px4":
+            assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 4) == M.MAV_RESULT_ACCEPTED
+            assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+        else:
+            assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == M.MAV_RESULT_ACCEPTED
+            assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 3) == M.MAV_RESULT_ACCEPTED
+
+        def reached() -> list[int]:
+            return [m.seq for _, m in c.log if m.get_type() == "MISSION_ITEM_REACHED"]
+
+        c.wait(lambda: k + 5 in reached(), 240, "the last waypoint")
+        loop = [k + 1, k + 2, k + 3]  # A, the speed change (reported on both), B
+        assert reached() == [k] + loop + loop + [k + 5]
+        cur = {m.seq for _, m in c.log if m.get_type() == "MISSION_CURRENT"}
+        assert k + 4 not in cur  # the jump is never current
+    finally:
+        c.close()
