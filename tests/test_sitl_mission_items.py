@@ -243,6 +243,46 @@ def test_ardupilot_condition_delay_holds_back_the_next_command_not_the_vehicle()
     assert _reached(h) == [1, w1, cd, cs, w2]
 
 
+def test_ardupilot_condition_distance_waits_until_near_the_next_waypoint():
+    h = Harness(flavour="ardupilot")
+    h.run(0.1)
+    p = Plan(h)
+    p.takeoff()
+    p.wp(10, 0)
+    cd = p.do(M.MAV_CMD_CONDITION_DISTANCE, p1=15.0)
+    cs = p.do(M.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=1.0)
+    w2 = p.wp(70, 0)
+    ap = h.ap
+    at_cd: list[float] = []
+
+    def sample() -> None:
+        if not at_cd and any(e["seq"] == cd for e in h.events("mission_item_reached")):
+            at_cd.append(ap.pos[0] - p.n0)
+
+    _fly(h, p, 200.0, sample)
+    assert _reached(h) == [1, 2, cd, cs, w2]
+    # ModeAuto::verify_within_distance: verified once nearer than 15 m to the waypoint (a
+    # step at 5 m/s is 5 cm), and only then the speed change ran.
+    assert 70 - at_cd[0] == pytest.approx(15.0, abs=0.1)
+
+
+def test_ardupilot_command_after_the_last_navigation_item_is_started_not_reported():
+    """AP_Mission::advance_current_nav_cmd starts the first DO_ item it meets, then finds no
+    navigation command and completes the mission: DO_SET_HOME acts, no MISSION_ITEM_REACHED."""
+    h = Harness(flavour="ardupilot")
+    h.run(0.1)
+    p = Plan(h)
+    t = p.takeoff()
+    w = p.wp(12, 0)
+    sh = p.do(M.MAV_CMD_DO_SET_HOME, p1=1.0)
+    p.do(M.MAV_CMD_DO_CHANGE_SPEED, p1=1.0, p2=1.0)
+    _fly(h, p, 60.0)
+    assert _reached(h) == [t, w]
+    (ev,) = h.events("home_set")
+    assert ev["seq"] == sh and ev["north_m"] - p.n0 == pytest.approx(12.0, abs=2.1)
+    assert [e["seq"] for e in h.events("mission_command")] == [sh]  # the second never starts
+
+
 def test_px4_feasibility_rejects_a_mission_with_condition_delay():
     h = Harness(flavour="px4")
     h.run(0.1)

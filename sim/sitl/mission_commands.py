@@ -80,6 +80,8 @@ class MissionCommands:
         self.out = out
         self.item_ne = item_ne
         self.on_home_changed: Callable[[], None] = lambda: None
+        # Horizontal distance to the current navigation item's target (CONDITION_DISTANCE).
+        self.target_distance_m: Callable[[], float] = lambda: math.inf
         self.reset()
 
     def reset(self) -> None:
@@ -139,11 +141,15 @@ class MissionCommands:
             self._fixed_yaw(it)
 
     def done(self, it: Item) -> bool:
-        """ArduPilot ModeAuto::verify_command for a started DO_ / CONDITION_ item."""
+        """ArduPilot ModeAuto::verify_command for a started DO_ / CONDITION_ item (CONDITION_DELAY
+        ``verify_wait_delay``, CONDITION_DISTANCE ``verify_within_distance``: nearer than
+        param1 m to the navigation target, CONDITION_YAW ``verify_yaw``)."""
         cmd = it.command
         if cmd == C.MAV_CMD_CONDITION_DELAY:
             assert self.cond_start_us is not None  # started first
             return self.clock.t_us - self.cond_start_us > max(finite(it.param1), 0.0) * 1e6
+        if cmd == C.MAV_CMD_CONDITION_DISTANCE:  # ModeAuto::verify_within_distance
+            return self.target_distance_m() < max(finite(it.param1), 0.0)
         if cmd == C.MAV_CMD_CONDITION_YAW:
             if self.yaw_target_rad is None:
                 return True

@@ -87,6 +87,7 @@ class MissionFlight:
         self.reached_us: int | None = None
         self.phase = ""  # "", "land", "rtl"
         self.cmds = MissionCommands(self.px4, state, params, clock, out, self.item_ne)
+        self.cmds.target_distance_m = self._target_distance_m
         # ArduPilot: the DO_ / CONDITION_ items run while the current navigation item flies.
         self.pending: list[Item] = []
         self.pending_started = False
@@ -173,6 +174,8 @@ class MissionFlight:
             found = self.cmds.resolve(items, seq)  # jumps followed and counted
             budget -= 1
             if found is None or (budget < 0 and not self.px4):
+                if self.pending:  # AP: the first one is started, never verified (complete())
+                    self.cmds.start(self.pending[0])
                 self._finish()
                 return
             if budget < 0:
@@ -313,6 +316,11 @@ class MissionFlight:
             self.pending.pop(0)
             self.pending_started = False
             self._item_reached(it.seq)
+
+    def _target_distance_m(self) -> float:
+        if self.target is None:
+            return math.inf
+        return math.hypot(self.target[0] - self.s.pos[0], self.target[1] - self.s.pos[1])
 
     def _item_reached(self, seq: int) -> None:
         self.protocol.reached(seq)
