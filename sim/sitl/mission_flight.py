@@ -111,7 +111,8 @@ class MissionFlight:
     def has_mission(self) -> bool:
         if self.rejection is not None:
             return False
-        return any(it.command in FLOWN for it in self.items[self.first_seq :])
+        flown = (lambda c: c in FLOWN) if self.px4 else apm_is_nav  # AP: any navigation command
+        return any(flown(it.command) for it in self.items[self.first_seq :])
 
     def starts_with_takeoff(self) -> bool:
         """ArduPilot AP_Mission::starts_with_takeoff_cmd: the first nav command is a take-off."""
