@@ -36,6 +36,8 @@ def rates(h: Harness, seconds: float = 6.0) -> dict[str, float]:
 def test_px4_onboard_link_rates():
     got = rates(Harness(scenario(telemetry_rates="flavour"), flavour="px4"))
     for kind, hz in PX4_ONBOARD_RATES_HZ.items():
+        if kind == "GPS_GLOBAL_ORIGIN":
+            continue  # a 1 Hz slot that sends on a change only (tests/test_sitl_gps_origin.py)
         assert got[kind] == pytest.approx(hz, rel=0.05, abs=0.2), kind
     assert got["ATTITUDE"] == pytest.approx(100.0, rel=0.02)  # every 10 ms step
     assert got["GLOBAL_POSITION_INT"] == pytest.approx(50.0, rel=0.02)

@@ -69,7 +69,9 @@ def test_list_open_read_crc_of_the_flight_log(flavour):
     c = _client(flavour)
     root = _ftp(c, F.LIST, b"/", seq=7)
     assert root["op"] == F.ACK and root["seq"] == 8 and root["req"] == F.LIST
-    assert root["data"] == f"D{LOG_DIR[flavour]}\0".encode()
+    # PX4 also serves its component metadata under etc/ (tests/test_sitl_component_metadata.py)
+    top = "Detc\0" if flavour == "px4" else ""
+    assert root["data"] == f"{top}D{LOG_DIR[flavour]}\0".encode()
     listing = _ftp(c, F.LIST, f"/{LOG_DIR[flavour]}/".encode())
     name, size = listing["data"].rstrip(b"\0").decode()[1:].split("\t")
     assert listing["data"][:1] == b"F" and name == LOG_NAME and int(size) > 0

@@ -9,6 +9,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_util import Harness
+from sitl_util import scenario as sitl_scenario
 
 R_M = 6378137.0
 POS_ONLY = 0b110111111000
@@ -59,7 +60,9 @@ def test_px4_moves_the_origin_and_the_vehicle_stays_put():
     lat, lon = _offset_e7(h, o0.latitude, o0.longitude, 10.0, 5.0)
     n0 = len(h.rx)
     h.send(_origin_msg(h, lat, lon, o0.altitude + 3000))
-    old, new = _origins(h, n0)  # the answer (built before EKF2 ran), then the stream's new one
+    (old,) = _origins(h, n0)  # the answer, built before EKF2 ran
+    h.run(1.0)  # the 1 Hz stream's next slot: the new origin, once
+    old, new = _origins(h, n0)
     assert (old.latitude, old.longitude, old.altitude) == (o0.latitude, o0.longitude, o0.altitude)
     assert (new.latitude, new.longitude, new.altitude) == (lat, lon, o0.altitude + 3000)
     h.run(2.0)
@@ -189,15 +192,116 @@ def test_ardupilot_drops_a_bad_latitude_even_before_its_fix():
     assert not h.events("gps_origin_set")
 
 
-@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
-def test_gps_global_origin_at_an_interval(flavour):
-    h = Harness(flavour=flavour)
+def test_ardupilot_gps_global_origin_at_an_interval():
+    h = Harness(flavour="ardupilot")
     h.run(2.0)
     res = h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 500_000)
     assert res == mavlink.MAV_RESULT_ACCEPTED
     n0 = len(h.rx)
     h.run(2.0)
-    assert len(_origins(h, n0)) in (4, 5)  # 2 Hz for 2 s
+    assert len(_origins(h, n0)) in (4, 5)  # 2 Hz for 2 s: ArduPilot's streams send every period
+
+
+@pytest.mark.parametrize("rates", ["sitl", "flavour"])
+def test_px4_streams_the_origin_on_a_change_only(rates):
+    """GPS_GLOBAL_ORIGIN.hpp at PX4's onboard 1 Hz: one after the fix, then one per move,
+    whatever the interval; the answer to a set carries the old origin, the stream the new."""
+    h = Harness(sitl_scenario(telemetry_rates=rates), flavour="px4")
+    h.run(10.0)
+    (first,) = _origins(h, 0)
+    assert (
+        h.ap.scenario.vehicle.prearm_delay_s <= _t_of(h, first) <= h.ap.scenario.vehicle.prearm_delay_s + 1.0
+    )
+    res = h.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 200_000)
+    assert res == mavlink.MAV_RESULT_ACCEPTED
+    n0 = len(h.rx)
+    h.run(3.0)
+    assert _origins(h, n0) == []  # 5 Hz, but nothing changed
+    lat, lon = _offset_e7(h, first.latitude, first.longitude, 2.0, -1.0)
+    t0 = h.ap.t_s
+    h.send(_origin_msg(h, lat, lon, first.altitude))
+    h.run(3.0)
+    answer, new = _origins(h, n0)
+    assert (answer.latitude, answer.longitude) == (first.latitude, first.longitude)
+    assert (new.latitude, new.longitude, new.altitude) == (lat, lon, first.altitude)
+    assert t0 < _t_of(h, new) <= t0 + 0.2 + 1e-9  # the stream's next slot
+    assert new.time_usec == int(round(t0 * 1e6)) and first.time_usec < new.time_usec  # ref_timestamp
+
+
+def _t_of(h: Harness, msg) -> float:
+    return next(t for t, m in h.rx if m is msg)
+
+
+def _home(h: Harness):
+    n0 = len(h.rx)
+    assert h.command(mavlink.MAV_CMD_GET_HOME_POSITION) == 0
+    (m,) = [m for _, m in h.rx[n0:] if m.get_type() == "HOME_POSITION"]
+    return m
+
+
+def test_px4_home_position_keeps_the_frame_home_was_set_in():
+    """In flight PX4 keeps HOME_POSITION's x, y, z from when home was set (HomePosition:
+    nothing recomputes them on an origin move); its latitude and longitude never move."""
+    h = Harness(flavour="px4")
+    h.arm_and_takeoff(alt_m=2.0)
+    o0, home0 = _boot_origin(h), _home(h)
+    lat, lon = _offset_e7(h, o0.latitude, o0.longitude, 10.0, 5.0)
+    h.send(_origin_msg(h, lat, lon, o0.altitude + 3000))
+    h.run(2.0)
+    home = _home(h)
+    assert (home.x, home.y, home.z) == (home0.x, home0.y, home0.z)
+    assert (home.latitude, home.longitude, home.altitude) == (home0.latitude, home0.longitude, home0.altitude)
+    lp = _latest(h, "LOCAL_POSITION_NED")
+    assert lp.x == pytest.approx(home0.x - 10.0, abs=0.1)  # the vehicle's local frame did move
+    assert not h.events("home_reset")
+
+
+def test_px4_home_is_set_again_on_the_ground_after_a_move():
+    """Disarmed and landed, commander's hasMovedFromCurrentHomeLocation compares home's old
+    x, y, z with the new local position: beyond max(2 eph, 1 m) home is set again where the
+    vehicle stands, in the new frame; a move within it changes nothing."""
+    h = Harness(flavour="px4")
+    h.run(3.0)
+    o0, home0 = _boot_origin(h), _home(h)
+    assert (home0.x, home0.y, home0.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+    lat, lon = _offset_e7(h, o0.latitude, o0.longitude, 1.0, 0.5)  # 1.1 m: within 1.6 m
+    h.send(_origin_msg(h, lat, lon, o0.altitude))
+    home = _home(h)
+    assert (home.x, home.y, home.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
+    lat, lon = _offset_e7(h, o0.latitude, o0.longitude, 4.0, -3.0)
+    h.send(_origin_msg(h, lat, lon, o0.altitude))
+    home = _home(h)
+    assert (home.x, home.y, home.z) == pytest.approx((-4.0, 3.0, 0.0), abs=0.01)
+    assert (home.latitude, home.longitude) == (home0.latitude, home0.longitude)  # it stood there
+    assert len(h.events("home_reset")) == 1
+    h.send(_origin_msg(h, lat, lon, o0.altitude - 2000))  # 2 m down: within max(2 epv, 1.5 m)
+    assert _home(h).z == pytest.approx(0.0, abs=0.01)
+    h.send(_origin_msg(h, lat, lon, o0.altitude - 3000))  # 3 m: beyond it
+    assert _home(h).z == pytest.approx(-3.0, abs=0.01)  # the vehicle stands 3 m above it
+
+
+def test_px4_home_after_landing_disarmed_in_a_moved_frame():
+    """An origin move in flight leaves home's x, y, z in the old frame until the vehicle is
+    disarmed on the ground: then home is set again where it landed, in the new frame."""
+    h = Harness(flavour="px4")
+    h.arm_and_takeoff(alt_m=2.0)
+    o0 = _boot_origin(h)
+    lat, lon = _offset_e7(h, o0.latitude, o0.longitude, 6.0, 0.0)
+    h.send(_origin_msg(h, lat, lon, o0.altitude))
+    h.command(mavlink.MAV_CMD_NAV_LAND)
+    assert h.run_until(lambda: not h.ap.armed, 60.0)
+    home = _home(h)
+    lp = _latest(h, "LOCAL_POSITION_NED")
+    assert (home.x, home.y) == pytest.approx((lp.x, lp.y), abs=0.05)
+    assert home.x == pytest.approx(-6.0, abs=0.3)
+    assert len(h.events("home_reset")) == 1
+
+
+def test_ardupilot_home_position_is_from_its_origin():
+    h = Harness(flavour="ardupilot")
+    h.arm_and_takeoff(alt_m=2.0)
+    home = _home(h)
+    assert (home.x, home.y, home.z) == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
 
 
 def test_px4_during_boot_no_origin_until_one_is_set():
@@ -210,7 +314,9 @@ def test_px4_during_boot_no_origin_until_one_is_set():
     lat0, lon0 = round(home.lat_deg * 1e7), round(home.lon_deg * 1e7)
     n1 = len(h.rx)
     h.send(_origin_msg(h, lat0, lon0, round(home.alt_m * 1000)))
-    (new,) = _origins(h, n1)  # the answer had none to send; the stream sends the new one
+    assert _origins(h, n1) == []  # the answer had none to send
+    h.run(1.0)
+    (new,) = _origins(h, n1)  # the stream sends the new one
     assert (new.latitude, new.longitude) == (lat0, lon0)
     h.run(2.0)
     lp = _latest(h, "LOCAL_POSITION_NED")

@@ -30,7 +30,7 @@ def test_mavsdk_lists_downloads_and_checks_the_flight_log(tmp_path, flavour):
             # MAVSDK 4.1 lists with ListDirectoryWithTime (opcode 16) first; PX4 1.14 answers
             # UnknownCommand and MAVSDK falls back to ListDirectory
             root = ftp.list_directory("/")
-            assert [e.name for e in root.entries] == [LOG_DIR[flavour]]
+            assert [e.name for e in root.entries] == ["etc", LOG_DIR[flavour]]  # etc: metadata
             (entry,) = ftp.list_directory(f"/{LOG_DIR[flavour]}").entries
             assert entry.name == LOG_NAME and entry.size_bytes > 0
             size0 = entry.size_bytes

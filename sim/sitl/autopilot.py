@@ -29,6 +29,7 @@ from sim.sitl import modes as M
 from sim.sitl import param_pack
 from sim.sitl.battery import BatteryModel
 from sim.sitl.commands import CommandHandler
+from sim.sitl.component_metadata import ComponentMetadata
 from sim.sitl.estimators import OdourSensor, WindEstimator
 from sim.sitl.failure_injection import FailureInjection
 from sim.sitl.fence import Fence
@@ -156,7 +157,7 @@ class SitlAutopilot:
             self.out,
             lockstep_timesync,
         )
-        self.modes.on_armed = lambda: self.out.send(self.telemetry.home_position())
+        self.modes.on_armed = self._on_armed
 
     def _wire_mission(self, scenario: Scenario, flavour: str) -> None:
         """The mission, fence and rally stores, the mission flown, and the fence checked."""
@@ -187,10 +188,11 @@ class SitlAutopilot:
         """FTP, the log protocol, the shell, follow-target (PX4), the failure injection and
         the command handler that reaches them all."""
         log_dir = "log" if flavour == M.PX4 else "logs"  # each SITL's log directory
+        self.metadata = ComponentMetadata(flavour, self.params, self.clock, self.out)
         self.ftp = Ftp(
             flavour,
             self.out,
-            {f"{log_dir}/{LOG_NAME}": self.flight_log.bytes},
+            {f"{log_dir}/{LOG_NAME}": self.flight_log.bytes, **self.metadata.files},
             lambda: self.clock.time_boot_ms,
             None if flavour == M.PX4 else self._param_pack,
         )
@@ -214,6 +216,7 @@ class SitlAutopilot:
             flavour, self.params, self.out, self.clock, self.modes, self.telemetry
         )
         self.commands.failures = self.failures
+        self.commands.metadata = self.metadata
 
     # ------------------------------------------------------------------ state, read-only views
     @property
@@ -352,6 +355,11 @@ class SitlAutopilot:
         if extra:
             info.update(extra)
         return self.truth.final(self.t_s, info)
+
+    def _on_armed(self) -> None:
+        """Home was just set where the vehicle arms: in the current local frame, and sent."""
+        self.telemetry.origin.home_set()
+        self.out.send(self.telemetry.home_position())
 
     def _on_store_changed(self, mtype: int) -> None:
         assert self.modes.mission is not None  # set in the constructor

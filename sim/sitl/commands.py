@@ -25,6 +25,7 @@ from sim.sitl.scenario import Scenario
 from sim.sitl.telemetry import TelemetryStreams
 
 if TYPE_CHECKING:
+    from sim.sitl.component_metadata import ComponentMetadata
     from sim.sitl.failure_injection import FailureInjection
 
 # SET_POSITION_TARGET type_mask bits.
@@ -82,6 +83,8 @@ class CommandHandler:
         self.calibration = Calibration(flavour, out, clock, state)
         # The autopilot's FailureInjection (MAV_CMD_INJECT_FAILURE).
         self.failures: FailureInjection | None = None
+        # The autopilot's ComponentMetadata (REQUEST_MESSAGE of COMPONENT_METADATA/_INFORMATION).
+        self.metadata: ComponentMetadata | None = None
         self.last_echo_ms: int | None = None  # newest vehicle time_boot_ms the client echoed
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -290,6 +293,8 @@ class CommandHandler:
     def _cmd_request_message(self, mid: float) -> int:
         if not math.isfinite(mid):
             return DENIED
+        if self.metadata is not None and int(mid) in self.metadata.msg_ids:
+            return self.metadata.request(int(mid))
         tm = self.tm
         name = tm.names_by_id.get(int(mid))
         if name is None or name == "TIMESYNC" or (name in ("WIND", "WIND_COV") and name not in tm.streams):

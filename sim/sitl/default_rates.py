@@ -50,6 +50,7 @@ PX4_ONBOARD_RATES_HZ = {
     "HOME_POSITION": 0.5,
     "BATTERY_STATUS": 0.5,
     "WIND_COV": 10.0,
+    "GPS_GLOBAL_ORIGIN": 1.0,  # sent on a change only (GPS_GLOBAL_ORIGIN.hpp)
 }
 
 # ArduCopter: SRx_ all 0; the heartbeat is sent by the vehicle's 1 Hz scheduler task.
@@ -67,6 +68,8 @@ def default_rates_hz(
     if telemetry_rates == "sitl":
         rates = dict(SITL_RATES_HZ)
         rates["WIND_COV" if px4 else "WIND"] = wind_rate_hz
+        if px4:  # PX4's own link streams it (on a change: one after the fix, one per move)
+            rates["GPS_GLOBAL_ORIGIN"] = PX4_ONBOARD_RATES_HZ["GPS_GLOBAL_ORIGIN"]
     else:
         rates = dict(PX4_ONBOARD_RATES_HZ if px4 else ARDUCOPTER_RATES_HZ)
     rates["ODOR"] = odour_rate_hz

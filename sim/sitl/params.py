@@ -105,6 +105,11 @@ class ParamTable:
     def index(self, name: str) -> int:
         return self._index[name]
 
+    def limits(self, name: str) -> tuple[float, float]:
+        """The range a PARAM_SET of ``name`` must fall in (its metadata's min and max)."""
+        s = self._specs[name]
+        return s.lo, s.hi
+
     def name_at(self, i: int) -> str | None:
         return self._names[i] if 0 <= i < len(self._names) else None
 

@@ -100,7 +100,7 @@ class TelemetryStreams:
         self.px4 = flavour == M.PX4
         self.scenario = scenario
         # The estimator's origin: the local frame, SET_GPS_GLOBAL_ORIGIN, GPS_GLOBAL_ORIGIN.
-        self.origin = GpsOrigin(flavour, scenario, clock, out, lambda: machine.position_valid())
+        self.origin = GpsOrigin(flavour, scenario, clock, out, lambda: machine.position_valid(), state)
         self.seed = seed
         self.s = state
         self.machine = machine
@@ -150,6 +150,10 @@ class TelemetryStreams:
             "AUTOPILOT_VERSION": self.autopilot_version,
             "GPS_GLOBAL_ORIGIN": self.origin.message,  # on request (or an interval)
         }
+        # What a stream sends where it differs from the answer to a request.
+        self.stream_builders: dict[str, Callable[[], object]] = {}
+        if self.px4:  # PX4's GPS_GLOBAL_ORIGIN stream sends on a change only
+            self.stream_builders["GPS_GLOBAL_ORIGIN"] = self.origin.on_change
         if self.px4:  # on request only, as PX4's onboard link (ArduPilot's is not modelled)
             self.builders["HIGHRES_IMU"] = self.highres_imu
         # Message id -> stream / on-request builder name.
@@ -188,7 +192,7 @@ class TelemetryStreams:
             if period is None:
                 continue
             if t >= st[1]:
-                m = self.builders[name]()
+                m = self.stream_builders.get(name, self.builders[name])()
                 if m is not None:
                     self.out.send(m)
                 st[1] += period
@@ -356,7 +360,7 @@ class TelemetryStreams:
         h = self.scenario.home
         hn, he, hd = self.s.home_ned
         lat, lon = self.latlon(hn, he)
-        x, y, z = self.to_local(hn, he, hd)  # PX4 fillLocalHomePos: the local position at home
+        x, y, z = self.origin.home_local((hn, he, hd))  # as each flavour keeps it (gps_origin)
         return self.mav.home_position_encode(
             int(round(lat * 1e7)),
             int(round(lon * 1e7)),
