@@ -200,6 +200,25 @@ def test_px4_bad_paths_are_answered_not_found(path):
     assert c.h.ap.out.counters.get("handler_errors", 0) == 0
 
 
+def test_px4_odd_requests_are_answered_as_px4_answers_them():
+    """request_message ignores param2..7 (a metadata type asked for there, NaN included): the
+    general URI all the same; COMMAND_INT too; another system's request is not ours."""
+    c = _client("px4")
+    h = c.h
+    for p2 in (CM.COMP_METADATA_TYPE_PARAMETER, 99.0, float("nan"), -1e30):
+        n0 = len(h.rx)
+        assert h.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 397, p2, 1e9) == mavlink.MAV_RESULT_ACCEPTED
+        (m,) = [m for _, m in h.rx[n0:] if m.get_type() == "COMPONENT_METADATA"]
+        assert m.uri == b"mftp://" + GENERAL.encode()
+    n0 = len(h.rx)
+    h.send(h.cli.command_int_encode(1, 1, 0, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 0, 397, 0, 0, 0, 0, 0, 0))
+    assert [m.get_type() for _, m in h.rx[n0:]] == ["COMPONENT_METADATA", "COMMAND_ACK"]
+    n0 = len(h.rx)
+    assert h.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 397, target=7) is None
+    assert [m for _, m in h.rx[n0:]] == []
+    assert h.ap.out.counters.get("handler_errors", 0) == 0
+
+
 def test_the_crc_extras_are_mavgens(tmp_path):
     xml_path = tmp_path / "metadata.xml"
     xml_path.write_text(_XML)
