@@ -292,7 +292,9 @@ def test_px4_home_after_landing_disarmed_in_a_moved_frame():
     assert h.run_until(lambda: not h.ap.armed, 60.0)
     home = _home(h)
     lp = _latest(h, "LOCAL_POSITION_NED")
+    gp = _latest(h, "GLOBAL_POSITION_INT")
     assert (home.x, home.y) == pytest.approx((lp.x, lp.y), abs=0.05)
+    assert abs(home.latitude - gp.lat) <= 5 and abs(home.longitude - gp.lon) <= 5  # both moved
     assert home.x == pytest.approx(-6.0, abs=0.3)
     assert len(h.events("home_reset")) == 1
 

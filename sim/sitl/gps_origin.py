@@ -138,21 +138,22 @@ class GpsOrigin:
 
     def home_local(self, home_ned: tuple[float, float, float]) -> tuple[float, float, float]:
         """HOME_POSITION x, y, z of ``home_ned`` (scenario NED). PX4: in the frame of when home
-        was set (``HomePosition::setHomePosition`` / ``fillLocalHomePos``), after the re-set
-        on the ground; ArduPilot: from the current origin (``send_home_position``)."""
+        was set (``HomePosition::setHomePosition`` / ``fillLocalHomePos``; ``check_home``
+        first); ArduPilot: from the current origin (``send_home_position``)."""
         if self.px4:
-            self._px4_home_check()
             o = self.home_origin_ned_m
             return home_ned[0] - o[0], home_ned[1] - o[1], home_ned[2] - o[2]
         return self.to_local(*home_ned)
 
-    def _px4_home_check(self) -> None:
-        """Commander ``HomePosition::update`` while disarmed and landed: home is set again
-        where the vehicle is if ``hasMovedFromCurrentHomeLocation`` (home's x, y, z against the
+    def check_home(self) -> None:
+        """PX4's commander ``HomePosition::update`` while disarmed and landed: home is set
+        again where the vehicle is if ``hasMovedFromCurrentHomeLocation`` (home's x, y, z against the
         local position, beyond max(2 eph, 1 m) / max(2 epv, 1.5 m)). Evaluated only once the
         origin moved since home was set: a vehicle landed elsewhere keeps its home here."""
         st = self.state
-        if st is None or st.armed or not st.on_ground or self.home_origin_ned_m == self.ned_m:
+        if not self.px4 or st is None or st.armed or not st.on_ground:
+            return
+        if self.home_origin_ned_m == self.ned_m:
             return
         o, p, h = self.home_origin_ned_m, self.to_local(*st.pos), st.home_ned
         hx, hy, hz = h[0] - o[0], h[1] - o[1], h[2] - o[2]
@@ -172,7 +173,7 @@ class GpsOrigin:
             elif abs(lat) <= 90 and abs(lon) <= 180 and PX4_ALT_MIN_M < alt_m < PX4_ALT_MAX_M:
                 self._send()  # handle_request_message_command: EKF2 has not run yet
                 self._move(lat, lon, alt_m)  # the stream sends the new one at its next slot
-                self._px4_home_check()
+                self.check_home()
             else:
                 self.out.count("rx_origin_refused")  # setEkfGlobalOrigin false: FAILED, internal
                 self._send()

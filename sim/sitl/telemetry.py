@@ -358,6 +358,7 @@ class TelemetryStreams:
 
     def home_position(self):
         h = self.scenario.home
+        self.origin.check_home()  # PX4 may set home again here (disarmed, after an origin move)
         hn, he, hd = self.s.home_ned
         lat, lon = self.latlon(hn, he)
         x, y, z = self.origin.home_local((hn, he, hd))  # as each flavour keeps it (gps_origin)
