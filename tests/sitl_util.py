@@ -13,7 +13,8 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -162,6 +163,24 @@ def free_udp_port_number() -> int:
     """A loopback UDP port free now, for a process that binds it itself."""
     with free_udp_port() as s:
         return s.getsockname()[1]
+
+
+@contextmanager
+def pymavlink_to_sitl(autopilot: str, speed: float = 3.0) -> Iterator[tuple[object, subprocess.Popen]]:
+    """A SITL subprocess (``--autopilot``, ``--speed``) sending to a pymavlink ``udpin``
+    client on a free loopback port, its first heartbeat heard; both stopped on exit."""
+    from pymavlink import mavutil
+
+    port = free_udp_port_number()  # the client binds it (udpin); the SITL sends to it
+    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    args = ("--autopilot", autopilot, "--speed", f"{speed:g}", "--mavlink", f"udpout:127.0.0.1:{port}")
+    proc = subprocess.Popen(sitl_cmd(*args), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        assert master.wait_heartbeat(timeout=20) is not None
+        yield master, proc
+    finally:
+        master.close()
+        stop_process(proc)
 
 
 def write_scenario(tmp_path: Path, text: str, name: str = "scenario.yaml") -> Path:

@@ -10,17 +10,15 @@ from __future__ import annotations
 import json
 import lzma
 import struct
-import subprocess
 import threading
 
 import pytest
 from mavsdk_util import mavsdk_sitl
 from mission_util import InProcess
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator import mavparse
 from pymavlink.generator.mavcrc import x25crc
-from sitl_util import REPO, Harness, free_udp_port, sitl_cmd, stop_process
+from sitl_util import Harness, pymavlink_to_sitl
 
 from sim.sitl import component_metadata as CM
 from sim.sitl import ftp as F
@@ -273,14 +271,7 @@ def _udp_ftp_read(master, path: str) -> bytes:
 def test_px4_over_udp_with_pymavlink(tmp_path):
     """The whole chain over loopback: pymavlink's REQUEST_MESSAGE, the 397 frame as sent
     (unknown to pymavlink's dialect: decoded and CRC-checked here), the files over FTP."""
-    sock = free_udp_port()
-    port = sock.getsockname()[1]
-    sock.close()  # the client binds it (udpin); the SITL sends to it
-    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    args = ("--autopilot", "px4", "--speed", "3", "--mavlink", f"udpout:127.0.0.1:{port}")
-    proc = subprocess.Popen(sitl_cmd(*args), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        assert master.wait_heartbeat(timeout=20) is not None
+    with pymavlink_to_sitl("px4") as (master, proc):
         master.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, 397, 0, 0, 0, 0, 0, 0)
         m = master.recv_match(type="UNKNOWN_397", blocking=True, timeout=10)
         assert m is not None, "no COMPONENT_METADATA"
@@ -295,9 +286,6 @@ def test_px4_over_udp_with_pymavlink(tmp_path):
         doc = json.loads(lzma.decompress(params_xz))
         names = {p["name"] for p in doc["parameters"]}
         assert {"MPC_XY_VEL_MAX", "COM_OF_LOSS_T", "MIS_TAKEOFF_ALT", "NAV_ACC_RAD"} <= names
-    finally:
-        master.close()
-        stop_process(proc)
     assert proc.returncode == 0
 
 

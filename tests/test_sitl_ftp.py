@@ -7,14 +7,12 @@ from __future__ import annotations
 
 import random
 import struct
-import subprocess
 
 import pytest
 from mission_util import InProcess
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.mavftp import MAVFTP
-from sitl_util import REPO, Harness, UdpClient, free_udp_port, sitl_cmd, stop_process
+from sitl_util import Harness, UdpClient, pymavlink_to_sitl
 
 from sim.sitl import ftp as F
 from sim.sitl.flight_log import LOG_NAME
@@ -263,19 +261,9 @@ def test_px4_has_no_param_pck():
 def test_mavproxy_ftp_client_downloads_param_pck_over_udp(tmp_path):
     """pymavlink's MAVFTP (MAVProxy's FTP client) fetches @PARAM/param.pck from the ArduPilot
     flavour at once instead of waiting out its timeout for a file that is not there."""
-    sock = free_udp_port()
-    port = sock.getsockname()[1]
-    sock.close()  # the client binds it (udpin); the SITL sends to it
-    master = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
-    args = ("--autopilot", "ardupilot", "--speed", "3", "--mavlink", f"udpout:127.0.0.1:{port}")
-    proc = subprocess.Popen(sitl_cmd(*args), cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        assert master.wait_heartbeat(timeout=20) is not None
+    with pymavlink_to_sitl("ardupilot") as (master, proc):
         data = MAVFTP(master, 1, 1).read("@PARAM/param.pck", 1 << 20)
         decoded = MAVFTP.ftp_param_decode(data)
         names = [n.decode() for n, _v, _t in decoded.params]
         assert "GUID_TIMEOUT" in names and len(names) == struct.unpack("<HHH", data[:6])[2]
-    finally:
-        master.close()
-        stop_process(proc)
     assert proc.returncode == 0
