@@ -27,6 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim.sitl import modes as M
 from sim.sitl import param_pack
+from sim.sitl.ap_follow import ApFollow
 from sim.sitl.battery import BatteryModel
 from sim.sitl.commands import CommandHandler
 from sim.sitl.estimators import OdourSensor, WindEstimator
@@ -197,8 +198,13 @@ class SitlAutopilot:
         )
         self.log_transfer = LogTransfer(flavour, self.out, self.flight_log)
         self.shell = Shell(flavour, self.out, M.FLIGHT_SW_VERSION[M.PX4])
+        # The follow modes: PX4's takes FOLLOW_TARGET as a protocol; ArduCopter's sees every message.
+        self.ap_follow: ApFollow | None = None
         if flavour == M.PX4:
             self.modes.follow = FollowTarget(self.vehicle, self.params, self.clock, scenario.home)
+        else:
+            self.ap_follow = ApFollow(self.vehicle, self.params, self.clock, scenario.home, self.out)
+            self.modes.follow = self.ap_follow
         self.commands = CommandHandler(
             flavour,
             scenario,
@@ -209,7 +215,8 @@ class SitlAutopilot:
             self.clock,
             self.out,
             self.mission,
-            (self.ftp, self.log_transfer, self.shell, self.modes.follow, self.telemetry.origin),
+            (self.ftp, self.log_transfer, self.shell, self.modes.follow if flavour == M.PX4 else None)
+            + (self.telemetry.origin,),
         )
         self.failures = FailureInjection(
             flavour, self.params, self.out, self.clock, self.modes, self.telemetry, self.battery
@@ -390,6 +397,8 @@ class SitlAutopilot:
 
     def handle(self, msg) -> None:
         """Process one decoded MAVLink message (invalid or foreign input changes nothing)."""
+        if self.ap_follow is not None:
+            self.ap_follow.packet_received(msg)
         self.commands.handle(msg)
 
     def step(self, dt_s: float | None = None) -> None:

@@ -58,6 +58,13 @@ class FollowTarget:
         y = self.s.yaw_rad
         self.offset_ne = (math.cos(y), -math.sin(y))
 
+    def mode_changed(self, left: bool, entered: bool) -> None:
+        if entered:
+            self.start()
+
+    def enterable(self) -> bool:
+        return True  # PX4 enters AUTO.FOLLOW_TARGET without a target (it holds)
+
     def handle(self, msg) -> None:
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
         if not (math.isfinite(msg.alt) and abs(lat) <= 90 and abs(lon) <= 180):

@@ -79,8 +79,7 @@ class ModeMachine:
         # closer than home (the autopilot sets the chooser).
         self.rtl_destination: Callable[[], tuple[float, float]] = lambda: state.home_ned[:2]
         self.rtl_ne = state.home_ned[:2]
-        # PX4's follow-target (follow_target.FollowTarget, which imports what imports this).
-        self.follow: Any = None
+        self.follow: Any = None  # follow_target.FollowTarget / ap_follow.ApFollow (import this)
         # DO_ORBIT: centre (n, e), down, radius (m, > 0 clockwise), tangential speed (m/s).
         self.orbit: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 1.0, 1.0)
         self.takeoff_target_d: float | None = None
@@ -133,10 +132,9 @@ class ModeMachine:
         elif beh is Behaviour.RTL:
             self.rtl_phase = "climb"
             self.rtl_ne = self.rtl_destination()
-        elif beh is Behaviour.FOLLOW and self.follow is not None:
-            self.follow.start()
-        if mode is not FlavourMode.GUIDED:
-            self.guided_takeoff = False
+        if self.follow is not None:  # entering or leaving a follow mode
+            self.follow.mode_changed(old.behaviour is Behaviour.FOLLOW, beh is Behaviour.FOLLOW)
+        self.guided_takeoff = self.guided_takeoff and mode is FlavourMode.GUIDED
         if beh is not Behaviour.TAKEOFF and not self.guided_takeoff:
             self.takeoff_target_d = None
         if beh is Behaviour.GUIDED:
@@ -167,6 +165,8 @@ class ModeMachine:
             self.out.statustext(mavlink.MAV_SEVERITY_WARNING, f"{mode.label} refused: no manual control")
             return TEMP_REJECTED
         if beh is Behaviour.MISSION and not self._mission_startable():
+            return refused
+        if beh is Behaviour.FOLLOW and self.follow is not None and not self.follow.enterable():
             return refused
         if not self.position_valid() and mode not in M.PX4_NO_POSITION_MODES:
             return refused  # the mode cannot run without a position (mode_requirements)

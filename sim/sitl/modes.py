@@ -32,7 +32,7 @@ class Behaviour(Enum):
     GUIDED = "guided"  # ArduPilot
     MISSION = "mission"  # the uploaded mission (mission_flight.MissionFlight)
     ORBIT = "orbit"  # PX4 DO_ORBIT: circle a centre
-    FOLLOW = "follow"  # PX4 AUTO.FOLLOW_TARGET (follow_target.FollowTarget)
+    FOLLOW = "follow"  # PX4 AUTO.FOLLOW_TARGET (follow_target), ArduCopter FOLLOW (ap_follow)
 
 
 class FlavourMode(Enum):
@@ -63,6 +63,7 @@ class FlavourMode(Enum):
     LAND = (ARDUPILOT, "LAND", 9, 0, Behaviour.LAND)
     POSHOLD = (ARDUPILOT, "POSHOLD", 16, 0, Behaviour.HOLD)
     BRAKE = (ARDUPILOT, "BRAKE", 17, 0, Behaviour.HOLD)
+    FOLLOW = (ARDUPILOT, "FOLLOW", 23, 0, Behaviour.FOLLOW)
 
     def __init__(self, flavour: str, label: str, number: int, sub: int, behaviour: Behaviour) -> None:
         self.flavour = flavour

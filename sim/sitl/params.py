@@ -305,6 +305,22 @@ _PX4_STORED: dict[str, tuple] = {
     "FLW_TGT_ALT_M": (0, 0, 2, None, 1.0, I32),
     "FLW_TGT_MAX_VEL": (5.0, 0.0, 20.0),
 }
+# AP_Follow.cpp var_info / AP_Follow.h (4.5), what sim.sitl.ap_follow reads: FOLL_ENABLE
+# AP_Int8 (0), FOLL_SYSID AP_Int16 (0: the first heard), FOLL_DIST_MAX AP_Float (100 m; <= 0
+# no limit), FOLL_OFS_TYPE AP_Int8, FOLL_OFS (AP_Vector3f: _X, _Y, _Z, m), FOLL_YAW_BEHAVE
+# AP_Int8 (1), FOLL_POS_P (AC_P kP, 0.1), FOLL_ALT_TYPE AP_Int8 (1 relative), FOLL_OPTIONS
+# AP_Int16. AP_Param takes values beyond @Range: the offsets' range is the largest FOLL_DIST_MAX.
+_FOLL: dict[str, tuple] = {
+    "FOLL_ENABLE": (0, 0, 1, None, 1.0, I8),
+    "FOLL_SYSID": (0, 0, 255, None, 1.0, I16),
+    "FOLL_DIST_MAX": (100.0, 0.0, 1000.0),
+    "FOLL_OFS_TYPE": (0, 0, 1, None, 1.0, I8),
+    **{f"FOLL_OFS_{a}": (0.0, -1000.0, 1000.0) for a in "XYZ"},
+    "FOLL_YAW_BEHAVE": (1, 0, 3, None, 1.0, I8),
+    "FOLL_POS_P": (0.1, 0.01, 1.0),
+    "FOLL_ALT_TYPE": (1, 0, 1, None, 1.0, I8),
+    "FOLL_OPTIONS": (0, 0, 1, None, 1.0, I16),
+}
 # ArduCopter Parameters.h/.cpp (SYSID_* AP_Int16, RTL_ALT_FINAL/RTL_CLIMB_MIN/RTL_SPEED
 # AP_Int16, RTL_LOIT_TIME AP_Int32, FLTMODE1-6/FLTMODE_CH/FS_THR_ENABLE/FS_GCS_ENABLE/
 # FS_EKF_ACTION AP_Int8, FS_THR_VALUE AP_Int16; FLIGHT_MODE_n default STABILIZE, config.h),
@@ -332,4 +348,5 @@ _ARDUPILOT_STORED: dict[str, tuple] = {
     "FS_EKF_ACTION": (1, 1, 3, None, 1.0, I8),
     "FRAME_CLASS": (1, 0, 15, None, 1.0, I8),
     "FRAME_TYPE": (1, 0, 19, None, 1.0, I8),
+    **_FOLL,
 }
