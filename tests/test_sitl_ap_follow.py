@@ -252,3 +252,83 @@ def test_a_follow_target_message_is_a_lead_too_and_the_automatic_lead_is_forgott
     assert read_param(h, "FOLL_SYSID").param_value == 7.0
     h.run(10.5)  # 10 s without the lead: the automatic choice is forgotten at the next message
     assert read_param(h, "FOLL_SYSID").param_value == 0.0
+
+
+def test_follow_over_udp_in_lockstep_with_a_second_system_on_the_link(tmp_path):
+    """The SITL process in --lockstep: the pilot (system 255) enables FOLL_ENABLE and asks for
+    FOLLOW; a lead (system 2, same socket) sends GLOBAL_POSITION_INT walking east at 1 m/s,
+    stamped in vehicle time; the copter settles at FOLL_OFS from it."""
+    from sitl_util import UdpClient
+
+    from sim.sitl.link import Packer
+
+    class TimesyncClient(UdpClient):
+        """Echoes vehicle time with TIMESYNC rather than setpoints: a setpoint would end
+        GUIDED's take-off (and FOLLOW ignores them)."""
+
+        def setpoint(self, vn: float, ve: float, vd: float):
+            return self.packer.mav.timesync_encode(1, self.vehicle_ms * 1_000_000)
+
+    c = TimesyncClient()
+    lead = Packer(LEAD_SYSID, 1, None)
+    try:
+        c.start("--lockstep", "--lockstep-idle-s", "60", "--autopilot", "ardupilot", tmp_path=tmp_path)
+        c.stream = (0.0, 0.0, 0.0)  # 20 Hz echoes: the SITL runs as fast as the client
+        c.connect()
+        c.wait(lambda: "GLOBAL_POSITION_INT" in c.last, 20, "a position")
+        gp0 = c.last["GLOBAL_POSITION_INT"]
+        lat0, lon0, r = gp0.lat * 1e-7, gp0.lon * 1e-7, 6378137.0
+        for name, value, ptype in (
+            ("FOLL_ENABLE", 1, M.MAV_PARAM_TYPE_INT8),
+            ("FOLL_OFS_X", -4.0, M.MAV_PARAM_TYPE_REAL32),
+            ("FOLL_OFS_Z", -5.0, M.MAV_PARAM_TYPE_REAL32),
+        ):
+            c.send(c.packer.mav.param_set_encode(1, 1, name.encode(), value, ptype))
+            c.wait(
+                lambda n=name: any(m.get_type() == "PARAM_VALUE" and m.param_id == n for _, m in c.log),
+                10,
+                name,
+            )
+        c.wait(lambda: c.vehicle_ms > 2000, 30, "pre-arm")
+        assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 4) == ACC
+        assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == ACC
+        assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0) == ACC
+        c.wait(lambda: c.position() is not None and -c.position().z > 4.9, 60, "take-off")
+        t0_ms = c.vehicle_ms
+        sent = {"next": t0_ms}
+
+        def lead_ne(t_ms: int) -> tuple[float, float]:
+            return 4.0, (t_ms - t0_ms) * 1e-3  # 4 m north of the start, walking east
+
+        def send_lead(t_ms: int) -> None:  # 5 Hz of vehicle time, riding on the echo stream
+            if t_ms < sent["next"]:
+                return
+            sent["next"] = t_ms + 200
+            n, e = lead_ne(t_ms)
+            lat = lat0 + math.degrees(n / r)
+            lon = lon0 + math.degrees(e / (r * math.cos(math.radians(lat0))))
+            m = lead.mav.global_position_int_encode(
+                t_ms,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round(gp0.alt - gp0.relative_alt),
+                0,
+                0,
+                100,
+                0,
+                65535,
+            )
+            c.sock.sendto(lead.pack(m), c.peer)
+
+        c.on_setpoint = send_lead
+        c.wait(lambda: c.vehicle_ms > t0_ms + 1000, 30, "the lead heard")
+        assert c.command(M.MAV_CMD_DO_SET_MODE, 1, FOLLOW) == ACC
+        c.wait(lambda: c.vehicle_ms > t0_ms + 45_000, 120, "45 s of following")
+        pos = c.position()
+        n, e = lead_ne(pos.time_boot_ms)
+        assert math.hypot(pos.x - (n - 4.0), pos.y - e) < 0.5
+        assert -pos.z == pytest.approx(5.0, abs=0.3)
+        assert pos.vy == pytest.approx(1.0, abs=0.1)
+        assert c.heartbeat_mode() == FOLLOW
+    finally:
+        c.close()
