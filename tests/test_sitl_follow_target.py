@@ -1,7 +1,7 @@
 """PX4's follow-target mode: AUTO.FOLLOW_TARGET entered by DO_SET_MODE (AUTO sub mode 8),
 FOLLOW_TARGET messages steer it: the vehicle flies FLW_TGT_DST behind the target's direction
 of travel (FLW_TGT_FA 180) at FLW_TGT_HT above home, and stops when the target goes silent
-for 3 s; ArduPilot has no such mode here."""
+for 3 s; ArduPilot's FOLLOW (test_sitl_ap_follow.py) ignores it while FOLL_ENABLE is 0."""
 
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def test_px4_follows_a_moving_target_from_behind_at_the_follow_height_and_stops_
     assert h.ap.mode.label == "AUTO.FOLLOW_TARGET"
 
 
-def test_px4_without_a_target_holds_and_ardupilot_has_no_follow_target_mode():
+def test_px4_without_a_target_holds_and_ardupilot_ignores_follow_target_while_not_enabled():
     h = Harness(flavour="px4")
     h.arm_and_takeoff(2.0)
     before = list(h.ap.pos)
@@ -60,3 +60,4 @@ def test_px4_without_a_target_holds_and_ardupilot_has_no_follow_target_mode():
     ap = Harness(flavour="ardupilot")
     ap.send(_target(ap, 0.0, 0.0, (0.0, 0.0), ap.ap.scenario.home.alt_m))
     assert ap.ap.out.counters.get("rx_ignored", 0) >= 1
+    assert ap.ap.ap_follow is not None and not ap.ap.ap_follow.have_target()
