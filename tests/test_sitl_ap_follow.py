@@ -332,3 +332,29 @@ def test_follow_over_udp_in_lockstep_with_a_second_system_on_the_link(tmp_path):
         assert c.heartbeat_mode() == FOLLOW
     finally:
         c.close()
+
+
+@pytest.mark.parametrize("behave", [0, 1, 2, 3])
+def test_foll_yaw_behave_turns_the_copter(behave):
+    """0 keeps the heading, 1 faces the lead, 2 takes the lead's heading (GLOBAL_POSITION_INT
+    hdg 135 deg), 3 faces the direction of flight (the lead walks north-east at 1.5 m/s); the
+    copter starts facing north, so each has its own answer."""
+    h = flying(5.0)
+    set_param(h, "FOLL_ENABLE", 1, M.MAV_PARAM_TYPE_INT8)
+    set_param(h, "FOLL_YAW_BEHAVE", behave, M.MAV_PARAM_TYPE_INT8)
+    set_param(h, "FOLL_OFS_Y", -8.0)  # 8 m west of the lead: facing it is facing east
+    set_param(h, "FOLL_OFS_Z", -5.0)
+    yaw0 = h.ap.yaw_rad
+    p = list(h.ap.pos)
+    mav = mavlink.MAVLink(None, LEAD_SYSID, 1)
+    assert h.command(M.MAV_CMD_DO_SET_MODE, 1, FOLLOW) == ACC
+    t0 = h.ap.t_s
+    v = 1.5 / math.sqrt(2.0)
+    for _ in range(150):
+        walked = v * (h.ap.t_s - t0)
+        h.send(gpi(h, mav, p[0] + walked, p[1] + 8.0 + walked, 0.0, (v, v), hdg_cdeg=13500))
+        h.run(0.2)
+    assert abs(yaw0) < 0.01
+    want = {0: 0.0, 1: math.radians(90.0), 2: math.radians(135.0), 3: math.radians(45.0)}[behave]
+    err = (h.ap.yaw_rad - want + math.pi) % (2 * math.pi) - math.pi
+    assert abs(math.degrees(err)) < 3.0

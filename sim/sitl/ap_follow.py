@@ -8,8 +8,8 @@ each to AP_Follow::handle_msg before routing it.
 
 The velocity it asks for is ModeFollow::run's (4.5): FOLL_POS_P times the error to the offset
 point, held within AC_Avoid's stopping speed, plus the lead's velocity, within WPNAV_SPEED and
-the climb/descent limits. Not modelled: FOLL_YAW_BEHAVE (the mode machine flies no yaw here),
-the mount (FOLL_OPTIONS), AC_Avoid's fence limits (the fence acts on its own), the jitter
+the climb/descent limits, and the heading FOLL_YAW_BEHAVE asks for. Not modelled: the mount
+(FOLL_OPTIONS), AC_Avoid's fence limits (the fence acts on its own), the jitter
 correction of the lead's timestamps (a message counts as heard when it arrives).
 """
 
@@ -32,6 +32,8 @@ from sim.sitl.telemetry import EARTH_RADIUS_M
 TIMEOUT_S = 3.0
 SYSID_TIMEOUT_S = 10.0
 OFFSET_TYPE_RELATIVE = 1
+# AP_Follow.h YawBehave: NONE 0, FACE_LEAD_VEHICLE 1, SAME_AS_LEAD_VEHICLE 2, DIR_OF_FLIGHT 3.
+YAW_FACE_LEAD, YAW_SAME_AS_LEAD, YAW_DIR_OF_FLIGHT = 1, 2, 3
 ALT_TYPE_RELATIVE = 1
 OFFSETS = ("FOLL_OFS_X", "FOLL_OFS_Y", "FOLL_OFS_Z")
 # FOLLOW_TARGET est_capabilities bits (AP_Follow::handle_follow_target_message).
@@ -66,6 +68,7 @@ class ApFollow:
         self.heading_us: int | None = None
         self.automatic_sysid = False
         self.offsets_were_zero = False
+        self.yaw_target_rad: float | None = None  # FOLL_YAW_BEHAVE's heading, set by velocity()
 
     # ------------------------------------------------------------------ AP_Follow::handle_msg
     def packet_received(self, msg) -> None:
@@ -166,10 +169,10 @@ class ApFollow:
         if left:
             self.offsets_were_zero = False
 
-    def dist_and_vel(self) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
-        """get_target_dist_and_vel_ned: the error to the offset point and the lead's velocity
-        (NED, m, m/s); None without a live lead within FOLL_DIST_MAX, or without the heading
-        that relative offsets need."""
+    def dist_and_vel(self) -> tuple[list[float], list[float], tuple[float, ...]] | None:
+        """get_target_dist_and_vel_ned: the vector to the lead, the error to the offset point
+        and the lead's velocity (NED, m, m/s); None without a live lead within FOLL_DIST_MAX,
+        or without the heading that relative offsets need."""
         if not self.have_target():
             return None
         assert self.target_ned is not None  # heard, so set
@@ -186,7 +189,7 @@ class ApFollow:
             if not self._heading_valid():
                 return None
             ofs[0], ofs[1] = _rotate(ofs[0], ofs[1], self.heading_deg)
-        return tuple(dist[i] + ofs[i] for i in range(3)), vel
+        return dist, [dist[i] + ofs[i] for i in range(3)], vel
 
     def _init_offsets_if_required(self, dist: list[float]) -> None:
         """init_offsets_if_required: zero offsets become where the copter is from the lead,
@@ -214,12 +217,13 @@ class ApFollow:
         """ModeFollow::run (ArduCopter 4.5): the velocity handed to GUIDED's velocity
         controller; zero (stop and hold) without a live lead, and nothing on the ground."""
         del tau_s  # FOLL_POS_P is the gain here, not the vehicle's position time constant
+        self.yaw_target_rad = None
         if not self.s.armed or self.s.on_ground:
             return 0.0, 0.0, 0.0
         got = self.dist_and_vel()
         if got is None:
             return 0.0, 0.0, 0.0
-        (en, ee, ed), (tn, te, td) = got
+        dist, (en, ee, ed), (tn, te, td) = got
         kp = self.params["FOLL_POS_P"]
         vn, ve, vd = en * kp, ee * kp, ed * kp
         # AC_Avoid::limit_velocity_2D along the desired direction: no faster than can stop
@@ -240,4 +244,24 @@ class ApFollow:
         if sp > lim:
             vn, ve = vn * lim / sp, ve * lim / sp
         vd = max(-self.params.max_climb_m_s, min(vd, self.params.max_descent_m_s))
+        self.yaw_target_rad = self._yaw_target(dist, vn, ve)
         return vn, ve, vd
+
+    def _yaw_target(self, dist: list[float], vn: float, ve: float) -> float | None:
+        """ModeFollow::run's FOLL_YAW_BEHAVE: 1 face the lead (more than 1 m away), 2 the
+        lead's heading, 3 the direction of flight (faster than 1 m/s); 0 or none: no yaw."""
+        behave = int(self.params["FOLL_YAW_BEHAVE"])
+        if behave == YAW_FACE_LEAD and dist[0] ** 2 + dist[1] ** 2 > 1.0:
+            return math.atan2(dist[1], dist[0])
+        if behave == YAW_SAME_AS_LEAD and self._heading_valid():
+            return math.radians(self.heading_deg)
+        if behave == YAW_DIR_OF_FLIGHT and vn * vn + ve * ve > 1.0:
+            return math.atan2(ve, vn)
+        return None
+
+    def yaw_rate(self) -> float:
+        """Towards the yaw target as the SITL turns to any yaw angle (error / 0.3 s, within
+        the yaw-rate limit); no target: hold the heading."""
+        if self.yaw_target_rad is None:
+            return 0.0
+        return ((self.yaw_target_rad - self.s.yaw_rad + math.pi) % (2 * math.pi) - math.pi) / 0.3

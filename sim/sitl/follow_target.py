@@ -65,6 +65,9 @@ class FollowTarget:
     def enterable(self) -> bool:
         return True  # PX4 enters AUTO.FOLLOW_TARGET without a target (it holds)
 
+    def yaw_rate(self) -> float:
+        return 0.0  # the yaw towards the target is not modelled
+
     def handle(self, msg) -> None:
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
         if not (math.isfinite(msg.alt) and abs(lat) <= 90 and abs(lon) <= 180):

@@ -483,9 +483,8 @@ class ModeMachine:
                 return err / 0.3
             if sp.yaw_rate_rad_s is not None:
                 return sp.yaw_rate_rad_s
-        if self.behaviour is Behaviour.MISSION and self.mission is not None:
-            return self.mission.yaw_rate()  # CONDITION_YAW, DO_SET_ROI
-        return 0.0
+        auto = {Behaviour.MISSION: self.mission, Behaviour.FOLLOW: self.follow}.get(self.behaviour)
+        return 0.0 if auto is None else auto.yaw_rate()  # CONDITION_YAW, ROI; FOLL_YAW_BEHAVE
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE."""
