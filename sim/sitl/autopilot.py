@@ -186,7 +186,7 @@ class SitlAutopilot:
         )
 
     def _wire_services(self, scenario: Scenario, flavour: str) -> None:
-        """FTP, the log protocol, the shell, follow-target (PX4), the failure injection and
+        """FTP, the log protocol, the shell, the follow modes, the failure injection and
         the command handler that reaches them all."""
         log_dir = "log" if flavour == M.PX4 else "logs"  # each SITL's log directory
         self.ftp = Ftp(
