@@ -1,9 +1,9 @@
 """The pilot through MAVSDK (``MavsdkVehicle``, ``plume-pilot fly --backend mavsdk``) against
 the bundled SITL, both flavours, judged by the SITL's ground truth.
 
-MAVSDK answers the SITL's TIMESYNC from its own clock, so there is no lockstep: the SITL runs
-free (``--speed``) on a free loopback port and every wait is the pilot's own (vehicle time,
-conditions with timeouts). The flights are the ones ``tests/test_fly_sitl.py`` flies with the
+Here the SITL runs free (``--speed``; lockstep through MAVSDK: tests/test_mavsdk_lockstep.py)
+on a free loopback port and every wait is the pilot's own (vehicle time, conditions with
+timeouts). The flights are the ones ``tests/test_fly_sitl.py`` flies with the
 pymavlink backend: arrival, the wind-missing hold, a mode taken over (not fought)."""
 
 from __future__ import annotations
@@ -119,7 +119,6 @@ def test_cli_refuses_what_mavsdk_cannot_do(tmp_path):
     _, mp = write_files(tmp_path)
     base = [sys.executable, "-m", "plume_pilot.cli", "fly", "--backend", "mavsdk", "--mission", str(mp)]
     for extra, said in (
-        (["--lockstep", "--connect", "udpout:127.0.0.1:9"], "no --lockstep"),
         (["--connect", "udpin:127.0.0.1:0"], "fixed port"),
         (["--signing-key", "x" * 8, "--connect", "udpout:127.0.0.1:9"], "no --signing-key"),
     ):

@@ -101,7 +101,8 @@ def _register_link(p: argparse.ArgumentParser) -> None:
         help="the MAVLink client under the pilot: pymavlink (the default; tlog, signing, "
         "lockstep) or mavsdk (MAVSDK 4.x, pip install 'plume-pilot[mavsdk]': its Action and "
         "Offboard plugins fly, its MavlinkDirect feeds the telemetry; the tlog through its "
-        "raw connection; no signing or lockstep; a listening --connect needs a fixed port)",
+        "raw connection, which also gates it for --lockstep; no signing; a listening --connect "
+        "needs a fixed port)",
     )
     p.add_argument(
         "--signing-key",
@@ -200,7 +201,9 @@ def _vehicle(args: argparse.Namespace, url: str, key: bytes | None, log_dir: Pat
         if args.backend == "mavsdk":
             from plume_pilot.vehicle.mavsdk import MavsdkVehicle
 
-            vehicle = MavsdkVehicle(url, log_path=log_dir / "mavsdk.log", tlog=log_dir / "flight.tlog")
+            vehicle = MavsdkVehicle(
+                url, log_path=log_dir / "mavsdk.log", tlog=log_dir / "flight.tlog", lockstep=args.lockstep
+            )
         else:
             vehicle = MavlinkVehicle(
                 url, tlog=log_dir / "flight.tlog", lockstep=args.lockstep, signing_key=key
@@ -310,8 +313,6 @@ def _reported(res: FlightResult, log_dir: Path, sensors: tuple) -> int:
 
 def backend_refusal(args: argparse.Namespace, url: str) -> str | None:
     """Why ``--backend mavsdk`` cannot fly as asked (bad input), or None."""
-    if args.lockstep:
-        return "no --lockstep (MAVSDK answers the SITL's TIMESYNC from its own clock)"
     if args.signing_key is not None:
         return "no --signing-key (not wired through MAVSDK here)"
     try:

@@ -22,8 +22,9 @@ The setpoint is re-sent at ``setpoint_rate_hz`` of *vehicle* time by this backen
 thread (MAVSDK's own re-send runs at a fixed wall rate, which a SITL at 10x turns into 2 Hz of
 vehicle time). ``stop_commanding`` destroys the ``Offboard`` plugin, which stops MAVSDK's
 re-send without the mode change ``Offboard.stop()`` makes (it switches to Hold): the pilot
-never fights for control. There is no lockstep here (MAVSDK answers the SITL's TIMESYNC at
-once from its own clock): against ``plume-pilot sitl`` run it free (``--speed``).
+never fights for control. ``lockstep=True`` (``plume-pilot sitl --lockstep`` only) puts
+libmavsdk behind the raw link's gate, the caller's thread moving the flight on, so a seeded
+flight repeats: see :mod:`plume_pilot.vehicle.mavsdk.lockstep`.
 
 With ``tlog``, libmavsdk gets a ``raw://`` connection and this backend owns the socket
 (:mod:`plume_pilot.vehicle.mavsdk.raw_link`), writing every valid frame received and every
@@ -55,6 +56,7 @@ from plume_pilot.vehicle.mavlink import decode
 from plume_pilot.vehicle.mavlink.clock import HostClock, SystemClock, VehicleClock
 from plume_pilot.vehicle.mavlink.decode import VehicleState, mavlink
 from plume_pilot.vehicle.mavlink.stream import stream_stats
+from plume_pilot.vehicle.mavsdk.lockstep import LockstepPump
 from plume_pilot.vehicle.mavsdk.log import MavsdkLog
 from plume_pilot.vehicle.mavsdk.messages import DirectMessage, mavsdk_url
 from plume_pilot.vehicle.mavsdk.raw_link import RAW_URL, RawLink
@@ -83,7 +85,8 @@ class MavsdkVehicle(Vehicle):
     to ``log_echo`` (default: libmavsdk prints them all to stderr). ``tlog`` (a path, or a
     binary file object): every frame received and sent, as the pymavlink backend writes it;
     a failure to write it is raised once as LogWriteFailed from the next telemetry() /
-    wait_until()."""
+    wait_until(). ``lockstep``: against ``plume-pilot sitl --lockstep`` (the raw link is then
+    always used, with or without a tlog)."""
 
     def __init__(
         self,
@@ -94,6 +97,7 @@ class MavsdkVehicle(Vehicle):
         log_path: Path | None = None,
         log_echo: TextIO | None = sys.stderr,
         tlog: str | Path | BinaryIO | None = None,
+        lockstep: bool = False,
     ) -> None:
         self.mavsdk = import_mavsdk()
         # libmavsdk's own log lines: to log_path (warnings and errors also to log_echo).
@@ -104,12 +108,15 @@ class MavsdkVehicle(Vehicle):
         self.host: HostClock = host_clock or SystemClock()
         # With a tlog, the socket is this backend's and libmavsdk is on raw:// (``link``, as
         # the pymavlink backend's: flight.py reports its log_error).
-        self.link = RawLink(self.url, self.host, tlog) if tlog is not None else None
+        self.lockstep = bool(lockstep)
+        raw = tlog is not None or self.lockstep
+        self.link = RawLink(self.url, self.host, tlog, lockstep=self.lockstep) if raw else None
+        self.pump = LockstepPump(self) if self.lockstep else None
         self._log_failure_reported = False
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
         self._closed = threading.Event()
-        self.clock = VehicleClock(self.host)
+        self.clock = VehicleClock(self.host, lockstep=self.lockstep)
         self.state = VehicleState()
         self.rx_errors = 0
         self.last_rx_error = ""
@@ -157,6 +164,7 @@ class MavsdkVehicle(Vehicle):
             self._log.open()
         if self.link is not None:
             self.link.open()
+            self.link.set_source(config.system_id, config.component_id)
         self._sdk = m.Mavsdk(config)
         res = self._sdk.add_any_connection(self.sdk_url if self.link is None else RAW_URL)
         if res != m.ConnectionResult.SUCCESS:
@@ -169,7 +177,12 @@ class MavsdkVehicle(Vehicle):
             left = timeout_s - (host.monotonic() - w0)
             if left <= 0:
                 raise ConnectTimeout(f"no autopilot heartbeat on {self.url} within {timeout_s:.0f}s (MAVSDK)")
-            self._system = self._sdk.first_autopilot(min(left, 0.5))
+            if self.pump is not None:
+                self.pump.apply_next(0.05)  # libmavsdk sees only the frames we release
+                # Discovered on the first heartbeat released, not whenever its thread gets to it.
+                self._system = self._sdk.first_autopilot(min(left, 3.0) if self.state.hb_mono else 0.0)
+            else:
+                self._system = self._sdk.first_autopilot(min(left, 0.5))
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.mavlink_direct import MavlinkDirect
         from mavsdk.plugins.telemetry import Telemetry as SdkTelemetry
@@ -177,6 +190,9 @@ class MavsdkVehicle(Vehicle):
         self._action = Action(self._system)
         self._telemetry = SdkTelemetry(self._system)
         self._direct = MavlinkDirect(self._system)
+        if self.pump is not None:
+            self.pump.connect_tail(timeout_s)
+            return
         self._sub = self._direct.subscribe_message("", self._on_direct)
         # As the pymavlink backend: wait briefly for vehicle time, a position and the
         # vehicle/host rate, and ask for what is still missing (ArduPilot sends nothing on a
@@ -232,7 +248,10 @@ class MavsdkVehicle(Vehicle):
             self.state.target_component,
         )
         msg.fields_json = json.dumps(fields)
-        self._direct.send_command_async(msg, lambda *a: None)
+        if self.pump is not None:
+            self.pump.send_request(lambda: self._direct.send_command_async(msg, lambda *a: None))
+        else:
+            self._direct.send_command_async(msg, lambda *a: None)
 
     def _on_direct(self, raw, _user_data=None) -> None:
         """MAVSDK's callback thread: decode one message under the state lock."""
@@ -244,13 +263,19 @@ class MavsdkVehicle(Vehicle):
             self.last_rx_error = str(e)
             return
         with self._cond:
-            if decode.apply(self.state, msg, mono, self.clock, self.source_system):
-                typ = msg.get_type()
-                if typ == "HEARTBEAT":
-                    self._on_heartbeat(mono)
-                elif typ == "ATTITUDE" and math.isfinite(getattr(msg, "yaw", math.nan)):
-                    self._yaw_now = math.degrees(msg.yaw)
+            self._take(msg, mono)
             self._cond.notify_all()
+
+    def _take(self, msg: Any, mono: float) -> bool:
+        """Apply one message (under the state lock); False if the decoder ignored it."""
+        if not decode.apply(self.state, msg, mono, self.clock, self.source_system):
+            return False
+        typ = msg.get_type()
+        if typ == "HEARTBEAT":
+            self._on_heartbeat(mono)
+        elif typ == "ATTITUDE" and math.isfinite(getattr(msg, "yaw", math.nan)):
+            self._yaw_now = math.degrees(msg.yaw)
+        return True
 
     def _on_heartbeat(self, mono: float) -> None:
         mode, name = self.state.mode, self.state.mode_name
@@ -302,6 +327,9 @@ class MavsdkVehicle(Vehicle):
 
     def wait_until(self, t_s: float, timeout_s: float) -> Telemetry:
         self._raise_log_failure()
+        if self.pump is not None:
+            self.pump.wait(t_s, timeout_s)
+            return self.telemetry()
         w0 = self.host.monotonic()
         with self._cond:
             reboots = self.clock.reboots
@@ -365,7 +393,10 @@ class MavsdkVehicle(Vehicle):
         """One MAVSDK Action call; its error as CommandRejected (LinkLost on a dead link)."""
         vt0, w0 = self.clock.now(), self.host.monotonic()
         try:
-            fn()
+            if self.pump is not None:
+                self.pump.call(fn)
+            else:
+                fn()
         except self.mavsdk.MavsdkError as e:
             result = getattr(getattr(e, "result", None), "name", None) or str(e)
             if result in ("NO_SYSTEM", "CONNECTION_ERROR") or not self.telemetry().link_ok:
@@ -376,6 +407,8 @@ class MavsdkVehicle(Vehicle):
         )
 
     def _wait_for(self, done: Callable[[], bool], vehicle_s: float = _CONFIRM_S) -> bool:
+        if self.pump is not None:
+            return self.pump.wait_for(done, vehicle_s)
         with self._cond:
             t0, w0 = self.clock.now(), self.host.monotonic()
             while (
@@ -394,7 +427,10 @@ class MavsdkVehicle(Vehicle):
                 raise CommandRejected(name, f"accepted but mode is {self.state.mode_name}")
 
     def arm(self) -> None:
-        if self.state.autopilot is Autopilot.PX4 and not self._telemetry.health().is_armable:
+        armable = self._telemetry.health
+        if self.pump is not None:  # libmavsdk's thread may not have taken what was released
+            armable = lambda: self.pump.settled(self._telemetry.health)  # noqa: E731
+        if self.state.autopilot is Autopilot.PX4 and not armable().is_armable:
             raise CommandRejected("arm", "MAVSDK health: not armable")
         self._action_call("arm", self._action.arm)
         if not self._wait_for(lambda: self.state.armed):
