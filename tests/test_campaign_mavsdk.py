@@ -1,6 +1,7 @@
 """A campaign whose full-loop flights the pilot flies through its MAVSDK backend
-(``pilot_backend: mavsdk``): free-running SITLs, the same records and report as the
-pymavlink backend's, and the combinations it cannot fly refused before anything starts."""
+(``pilot_backend: mavsdk``): lockstep (``auto``) and free-running SITLs, the same records
+and report as the pymavlink backend's, and the combinations it cannot fly refused before
+anything starts."""
 
 from __future__ import annotations
 
@@ -31,16 +32,15 @@ def write_campaign(tmp_path: Path, extra: str, name: str = "c.yaml") -> Path:
     return p
 
 
-def test_auto_is_free_running_for_mavsdk_and_lockstep_otherwise():
-    assert resolve_sitl_mode("auto", "mavsdk") == "speed"
-    assert resolve_sitl_mode("auto", "pymavlink") == "lockstep"
-    assert resolve_sitl_mode("speed", "mavsdk") == "speed"
+def test_auto_is_lockstep_for_both_backends():
+    assert resolve_sitl_mode("auto") == "lockstep"
+    assert resolve_sitl_mode("speed") == "speed"
 
 
 def test_what_mavsdk_cannot_fly_is_named():
     assert pilot_backend_refusal("pymavlink", "lockstep", 100.0) is None
     assert pilot_backend_refusal("mavsdk", "speed", MAVSDK_MAX_SPEED) is None
-    assert "lockstep" in pilot_backend_refusal("mavsdk", "lockstep", 1.0)
+    assert pilot_backend_refusal("mavsdk", "lockstep", 100.0) is None  # speed is not flown
     assert "at most" in pilot_backend_refusal("mavsdk", "speed", MAVSDK_MAX_SPEED + 1)
 
 
@@ -62,7 +62,6 @@ def test_the_backend_reaches_every_flight_and_keeps_old_hashes(tmp_path):
     [
         ("pilot_backend: grpc\n", [], "pilot_backend: must be one of"),
         ("pilot_backend: mavsdk\nsitl: {mode: speed, speed: 10}\n", [], "speed 10: at most"),
-        ("pilot_backend: mavsdk\nsitl: {mode: speed, speed: 2}\n", ["--sitl-mode", "lockstep"], "lockstep"),
         (
             "sitl: {mode: speed, speed: 2}\n",
             ["--pilot-backend", "mavsdk", "--speed", "9"],
@@ -79,12 +78,16 @@ def test_bad_backend_input_exits_2_before_anything_is_written(tmp_path, capsys, 
     assert not out.exists()
 
 
-def test_a_campaign_flown_through_mavsdk(tmp_path, capsys):
-    p = write_campaign(tmp_path, "pilot_backend: mavsdk\nsitl: {mode: auto, speed: 2}\n")
+@pytest.mark.parametrize(
+    ("mode", "flown", "said"),
+    [("auto", "lockstep", "SITL lockstep, pilot mavsdk"), ("speed", "speed", "SITL speed x2, pilot mavsdk")],
+)
+def test_a_campaign_flown_through_mavsdk(tmp_path, capsys, mode, flown, said):
+    p = write_campaign(tmp_path, f"pilot_backend: mavsdk\nsitl: {{mode: {mode}, speed: 2}}\n")
     out = tmp_path / "out"
     assert main(["campaign", str(p), "--out", str(out), "--flights", "2", "--workers", "2"]) == 0
     err = capsys.readouterr().err
-    assert "SITL speed x2, pilot mavsdk" in err
+    assert said in err
     # libmavsdk's own lines are in each flight's logs, not on the campaign's console.
     assert "Discovered component" not in err and "system_impl" not in err
     for f in ("f0000", "f0001"):
@@ -92,12 +95,12 @@ def test_a_campaign_flown_through_mavsdk(tmp_path, capsys):
     rows = list(csv.DictReader((out / "flights.csv").open()))
     assert [r["autopilot"] for r in rows] == ["px4", "ardupilot"]
     for r in rows:
-        assert r["sitl_mode"] == "speed" and r["error"] == ""
+        assert r["sitl_mode"] == flown and r["error"] == ""
         assert float(r["sim_s"]) > 20.0  # it flew its 25 s
         assert float(r["setpoint_mean_hz"]) > 10.0 and r["setpoint_windows_below_10hz"] == "0"
         assert r["outcome"] == "max_time"  # 25 s is too short to reach the source from 15 m
     s = json.loads((out / "summary.json").read_text())
-    assert s["pilot_backend"] == "mavsdk" and s["speed"] == 2.0
+    assert s["pilot_backend"] == "mavsdk" and s["speed"] == (2.0 if flown == "speed" else None)
     assert "pilot backend mavsdk" in (out / "summary.md").read_text()
 
 

@@ -64,12 +64,10 @@ _SITL_FRONT_END = (
 )
 
 
-def resolve_sitl_mode(mode: str, pilot_backend: str = "pymavlink") -> str:
-    """``auto`` -> ``lockstep`` (the SITL harness always has it), or ``speed`` for the MAVSDK
-    backend, which cannot fly in lockstep; ``lockstep`` and ``speed`` as they are."""
-    if mode == "auto":
-        return "speed" if pilot_backend == "mavsdk" else "lockstep"
-    return mode
+def resolve_sitl_mode(mode: str) -> str:
+    """``auto`` -> ``lockstep`` (the SITL harness always has it, and both pilot backends fly
+    it); ``lockstep`` and ``speed`` as they are."""
+    return "lockstep" if mode == "auto" else mode
 
 
 # -- the verdict ------------------------------------------------------------------------------
@@ -241,7 +239,9 @@ def _pilot_vehicle(pilot_backend: str, sitl_mode: str, out: Path) -> tuple[Any, 
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
-        return MavsdkVehicle(f"udpin:127.0.0.1:{port}", log_path=out / "mavsdk.log", log_echo=None), port
+        url = f"udpin:127.0.0.1:{port}"
+        lockstep = sitl_mode == "lockstep"
+        return MavsdkVehicle(url, log_path=out / "mavsdk.log", log_echo=None, lockstep=lockstep), port
     from plume_pilot.vehicle.mavlink import MavlinkVehicle
 
     # A lockstep SITL waits for the pilot; the pilot must then consume vehicle time in order too.

@@ -174,7 +174,7 @@ def _sitl(campaign: Campaign, sitl_mode: str | None, speed: float | None) -> tup
     """The SITL mode and speed flown (the arguments over the file's ``sitl``); ValueError
     for a mode this harness cannot run or the pilot backend refuses."""
     opts = campaign.spec.sitl
-    mode = resolve_sitl_mode(sitl_mode or opts.mode, campaign.spec.pilot_backend)
+    mode = resolve_sitl_mode(sitl_mode or opts.mode)
     speed_ = opts.speed if speed is None else speed
     bad = pilot_backend_refusal(campaign.spec.pilot_backend, mode, speed_)
     if bad:

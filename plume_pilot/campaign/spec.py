@@ -31,8 +31,9 @@ SITL_MODES = ("auto", "lockstep", "speed")
 FLAVOURS = ("px4", "ardupilot")
 # The pilot's vehicle backends, as `plume-pilot fly --backend` names them.
 PILOT_BACKENDS = ("pymavlink", "mavsdk")
-# Fastest SITL speed-up the MAVSDK backend is flown at: at 4x its setpoint stream held 17-20 Hz
-# of vehicle time in every 1 s window (demo world, both flavours); at 10x PX4 refused offboard.
+# Fastest free-running SITL speed-up the MAVSDK backend is flown at (lockstep has no limit): at
+# 4x its setpoint stream held 17-20 Hz of vehicle time in every 1 s window (demo world, both
+# flavours); at 10x PX4 refused offboard.
 MAVSDK_MAX_SPEED = 4.0
 
 
@@ -79,7 +80,7 @@ class CampaignSpec:
     # vehicle reads the concentration itself, so its detector never compensates.
     mission_knows_sensor_lag: bool = False
     # The pilot's vehicle backend for the full-loop flights (the ideal flights are in-process).
-    # MAVSDK answers the SITL's TIMESYNC from its own clock, so it flies free-running only.
+    # Both fly lockstep (MAVSDK through its raw link's gate) and free-running.
     pilot_backend: str = "pymavlink"
 
     def __post_init__(self) -> None:
@@ -99,12 +100,13 @@ class CampaignSpec:
 def pilot_backend_refusal(pilot_backend: str, sitl_mode: str, speed: float) -> str | None:
     """Why the full-loop flights cannot be flown so (``sitl_mode`` and ``speed`` as flown,
     the file's or the command line's), or None."""
-    if pilot_backend != "mavsdk":
+    if pilot_backend != "mavsdk" or sitl_mode == "lockstep":
         return None
-    if sitl_mode == "lockstep":
-        return "sitl mode lockstep: the MAVSDK backend flies free-running only (speed)"
     if speed > MAVSDK_MAX_SPEED:
-        return f"speed {speed:g}: at most {MAVSDK_MAX_SPEED:g} with the MAVSDK backend"
+        return (
+            f"speed {speed:g}: at most {MAVSDK_MAX_SPEED:g} with the MAVSDK backend free-running "
+            "(or fly it in lockstep)"
+        )
     return None
 
 

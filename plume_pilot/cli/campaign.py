@@ -75,7 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="the pilot's vehicle backend for the full-loop flights, as fly --backend "
         "(default: the file's pilot_backend, else pymavlink); mavsdk needs the mavsdk extra "
-        "and flies the SITLs free-running (--sitl-mode speed)",
+        "(free-running at most 4x; lockstep at any speed)",
     )
     p.set_defaults(func=run)
 
@@ -127,7 +127,7 @@ def _pilot_backend_checked(args: argparse.Namespace, campaign: Campaign) -> str 
             import_mavsdk()
         except ImportError as e:
             return f"pilot_backend mavsdk: {e}"
-    mode = resolve_sitl_mode(args.sitl_mode or spec.sitl.mode, spec.pilot_backend)
+    mode = resolve_sitl_mode(args.sitl_mode or spec.sitl.mode)
     speed = spec.sitl.speed if args.speed is None else args.speed
     bad = pilot_backend_refusal(spec.pilot_backend, mode, speed)
     if bad:
