@@ -145,8 +145,9 @@ def test_the_same_seeded_lockstep_flight_through_mavsdk_twice_is_the_same_flight
     a, b = _fly(tmp_path / "a", autopilot), _fly(tmp_path / "b", autopilot)
     for r in (a, b):
         # Determinism holds while libmavsdk never had to be pumped blind, its sender thread
-        # was never a second late with a setpoint, and the SITL never ran on by itself.
-        assert r["blind"] == 0 and r["late_setpoints"] == 0, r
+        # was never a second late with a setpoint, it retried no command on its wall-time
+        # timeout, and the SITL never ran on by itself.
+        assert r["blind"] == 0 and r["late_setpoints"] == 0 and r["counters"]["tx_request_retries"] == 0, r
         assert r["final"]["link"]["lockstep_idle"] == 0 and r["final"]["link"]["overruns"] == 0
         assert r["summary"]["outcome"] == "arrived" and r["final"]["success"]["0.5"]
         assert r["counters"]["tx_timesync_answers"] > 100  # ours, 10 Hz of vehicle time

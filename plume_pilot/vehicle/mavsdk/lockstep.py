@@ -7,8 +7,9 @@ The rule is the pymavlink backend's (:mod:`plume_pilot.vehicle.mavlink.lockstep`
   of the first vehicle time >= ``t``, and applies each one to the snapshot with the
   pymavlink backend's decoder in the caller's thread (the same bytes libmavsdk gets; its
   ``MavlinkDirect`` callback thread would apply them at a time of its own choosing);
-* a TIMESYNC request is answered when it is applied, with the vehicle time consumed
-  (libmavsdk's own answers never leave), so the SITL waits for the pilot;
+* a TIMESYNC request is answered when it is applied, with the vehicle time consumed, so
+  the SITL waits for the pilot (any TIMESYNC libmavsdk sends itself is dropped; 4.1, as
+  configured here, sent none);
 * the setpoint is handed to MAVSDK's ``Offboard`` when an applied frame enters a new
   period of vehicle time, and the caller waits until that frame has left before applying
   the next one, so it reaches the SITL behind the same echo every run; MAVSDK's re-sends
@@ -22,9 +23,10 @@ The rule is the pymavlink backend's (:mod:`plume_pilot.vehicle.mavlink.lockstep`
 
 What libmavsdk still does on its own wall clock, and what it changes: its heartbeat
 (1 Hz of wall time; the SITL only counts it) and its own requests at discovery go out when
-libmavsdk sends them, so the SITL applies them behind whatever echo it has then, and its
-command retries (``tx_request_retries``) repeat a command that was slow to be answered.
-None of these moves the vehicle; they do change the tlog from run to run.
+libmavsdk sends them, so the SITL applies them behind whatever echo it has then: they move
+nothing but change the tlog and the SITL's traffic counters from run to run. Its command
+retries on its wall-time timeout would repeat a command at a time host timing chose
+(``tx_request_retries`` counts them; the repeat test requires none).
 """
 
 from __future__ import annotations
