@@ -64,6 +64,8 @@ arrival:                         # the pilot cannot know the source: no odour li
   edge_offset_m: 0.0             # the source is this far upwind of the detections' edge
   upwind_exit_m: null            # no odour for lost_s once this far upwind of the newest detection = left upwind
   confirm_pass_m: null           # once declared: fly this far upwind through the estimate (leash-bounded), then back
+  confirm_pass_width_m: null     # ... zigzagging this far either side of the line (null: straight)
+  withdraw_m: null               # odour on the pass this far upwind of the edge withdraws the arrival (null: never)
   min_uncertainty_m: 0.3         # floor of the estimate's reported uncertainty
   wind_average_s: 30.0           # "upwind" is along the measured wind averaged over this
   goto_speed_m_s: 0.5            # arrival: fly to the estimate, then the end action there
