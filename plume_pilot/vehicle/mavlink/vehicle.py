@@ -30,6 +30,36 @@ from plume_pilot.vehicle.mavlink.stream import SetpointStream, stream_stats
 LOCKSTEP_STREAM_WAIT_S = 1.25
 
 
+def wait_for_lockstep_streams(
+    ready: Callable[[], bool],
+    t_s: Callable[[], float | None],
+    echoed: Callable[[], bool],
+    apply_next: Callable[[float], object],
+    request_missing: Callable[[], object],
+    monotonic: Callable[[], float],
+    timeout_s: float,
+) -> None:
+    """In lockstep the SITL runs as fast as we echo: wait for the streams that flow by
+    default for LOCKSTEP_STREAM_WAIT_S of vehicle time (at most min(timeout_s, 5 s) of
+    wall time, which a fast SITL outran), ask for what is missing, then wait as long again
+    for it; and ask once more. Both backends connect this way."""
+    w1 = monotonic()
+    for attempt in range(2):
+        t0_s = t_s()
+        while not ready() and monotonic() - w1 < min(timeout_s, 5.0):
+            now_s = t_s()
+            if echoed() and now_s is not None:
+                t0_s = now_s if t0_s is None else t0_s
+                if now_s - t0_s >= LOCKSTEP_STREAM_WAIT_S:
+                    break
+            apply_next(0.05)
+        if ready():
+            break
+        if attempt == 0:
+            request_missing()
+    request_missing()
+
+
 class MavlinkVehicle(Vehicle):
     """A PX4 or ArduPilot vehicle over MAVLink (pymavlink).
 
@@ -244,22 +274,15 @@ class MavlinkVehicle(Vehicle):
             # In lockstep the SITL runs as fast as we echo: bound the wait for streams that
             # flow by default in vehicle time too (a fast SITL outran 5 s of wall time), ask
             # for what is missing, then wait as long again for it to arrive.
-            w1 = host.monotonic()
-            ready = lambda: self.clock.t_s is not None and st.pos is not None and self._echoed  # noqa: E731
-            for attempt in range(2):
-                t0_s = self.clock.t_s
-                while not ready() and host.monotonic() - w1 < min(timeout_s, 5.0):
-                    t_s = self.clock.t_s
-                    if self._echoed and t_s is not None:
-                        t0_s = t_s if t0_s is None else t0_s
-                        if t_s - t0_s >= LOCKSTEP_STREAM_WAIT_S:
-                            break
-                    self._apply_next(0.05)
-                if ready():
-                    break
-                if attempt == 0:
-                    self.commander.request_missing_streams()
-            self.commander.request_missing_streams()
+            wait_for_lockstep_streams(
+                lambda: self.clock.t_s is not None and st.pos is not None and self._echoed,
+                lambda: self.clock.t_s,
+                lambda: self._echoed,
+                self._apply_next,
+                self.commander.request_missing_streams,
+                host.monotonic,
+                timeout_s,
+            )
         self.commander.request_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
 
     def abort_connect(self, reason: str) -> None:

@@ -38,7 +38,7 @@ from typing import Any
 
 from plume_pilot.vehicle.base import ConnectTimeout
 from plume_pilot.vehicle.mavlink import decode
-from plume_pilot.vehicle.mavlink.vehicle import LOCKSTEP_STREAM_WAIT_S
+from plume_pilot.vehicle.mavlink.vehicle import wait_for_lockstep_streams
 
 QUIET_S = 0.5  # host s: how long a MAVSDK call may neither end nor ask before a blind release
 _SEND_TIMEOUT_S = 1.0  # host s: libmavsdk's sender thread is late with a setpoint
@@ -63,22 +63,15 @@ class LockstepPump:
         what is missing; no stream thread (:meth:`_tick` sends the setpoints)."""
         v = self.v
         st, host = v.state, v.host
-        w1 = host.monotonic()
-        ready = lambda: v.clock.t_s is not None and st.pos is not None and self.echoed  # noqa: E731
-        for attempt in range(2):
-            t0_s = v.clock.t_s
-            while not ready() and host.monotonic() - w1 < min(timeout_s, 5.0):
-                t_s = v.clock.t_s
-                if self.echoed and t_s is not None:
-                    t0_s = t_s if t0_s is None else t0_s
-                    if t_s - t0_s >= LOCKSTEP_STREAM_WAIT_S:
-                        break
-                self.apply_next(0.05)
-            if ready():
-                break
-            if attempt == 0:
-                v._request_missing_streams()
-        v._request_missing_streams()
+        wait_for_lockstep_streams(
+            lambda: v.clock.t_s is not None and st.pos is not None and self.echoed,
+            lambda: v.clock.t_s,
+            lambda: self.echoed,
+            self.apply_next,
+            v._request_missing_streams,
+            host.monotonic,
+            timeout_s,
+        )
         if st.hb_mono is None:
             raise ConnectTimeout(f"MAVSDK found an autopilot on {v.url} but no heartbeat reached the pilot")
 
