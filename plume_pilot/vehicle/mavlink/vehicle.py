@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from plume_common.connection import normalize_url
 from plume_pilot.vehicle.base import Autopilot, ConnectTimeout, LogWriteFailed, Telemetry, Vehicle
@@ -58,6 +58,44 @@ def wait_for_lockstep_streams(
         if attempt == 0:
             request_missing()
     request_missing()
+
+
+def wait_lockstep_step(
+    t_s: float,
+    timeout_s: float,
+    *,
+    stopped: Callable[[], bool],
+    inbox: Inbox,
+    message_of: Callable[[Any], Any],
+    state: VehicleState,
+    clock: VehicleClock,
+    cond: threading.Condition,
+    apply_next: Callable[[float], object],
+    monotonic: Callable[[], float],
+) -> None:
+    """wait_until in lockstep, for both backends: apply messages until vehicle time reaches
+    ``t_s`` and the rest of that step (everything stamped no later); hold the first message
+    stamped later. A link silent for ``timeout_s`` of host time ends the wait, stalled.
+    ``message_of`` takes the pymavlink message from an inbox item."""
+    w0 = monotonic()
+    reboots = clock.reboots
+    while not stopped():
+        item = inbox.peek(0.02)
+        if item is None:
+            silent_s = monotonic() - max(inbox.last_arrival_mono or w0, w0)
+            if silent_s >= timeout_s:
+                with cond:
+                    clock.stall_s = silent_s
+                return
+            continue
+        t = clock.t_s
+        if t is not None and t >= t_s - 1e-6:
+            stamp = decode.stamp_ms(state, message_of(item))
+            if stamp is not None and stamp > round(t * 1000):
+                return  # the next step: held until the next wait
+        apply_next(0.0)
+        if clock.reboots != reboots:
+            return  # vehicle time went back: t_s is on the old clock
 
 
 class MavlinkVehicle(Vehicle):
@@ -355,26 +393,18 @@ class MavlinkVehicle(Vehicle):
         """wait_until in lockstep: apply messages until vehicle time reaches ``t_s`` and the
         rest of that step (everything stamped no later); hold the first message stamped
         later. A link silent for ``timeout_s`` of host time ends the wait, stalled."""
-        w0 = self.host.monotonic()
-        reboots = self.clock.reboots
-        while not self._closed.is_set() and not self._log_failure_pending():
-            item = self.inbox.peek(0.02)
-            if item is None:
-                last = max(self.inbox.last_arrival_mono or w0, w0)
-                silent_s = self.host.monotonic() - last
-                if silent_s >= timeout_s:
-                    with self._cond:
-                        self.clock.stall_s = silent_s
-                    return
-                continue
-            t = self.clock.t_s
-            if t is not None and t >= t_s - 1e-6:
-                stamp = decode.stamp_ms(self.state, item[0])
-                if stamp is not None and stamp > round(t * 1000):
-                    return  # the next step: held until the next wait
-            self._apply_next(0.0)
-            if self.clock.reboots != reboots:
-                return  # vehicle time went back: t_s is on the old clock
+        wait_lockstep_step(
+            t_s,
+            timeout_s,
+            stopped=lambda: self._closed.is_set() or self._log_failure_pending(),
+            inbox=self.inbox,
+            message_of=lambda item: item[0],
+            state=self.state,
+            clock=self.clock,
+            cond=self._cond,
+            apply_next=self._apply_next,
+            monotonic=self.host.monotonic,
+        )
 
     # ------------------------------------------------------------------ telemetry
     def _snapshot(self) -> Telemetry:

@@ -37,8 +37,7 @@ from collections.abc import Callable
 from typing import Any
 
 from plume_pilot.vehicle.base import ConnectTimeout
-from plume_pilot.vehicle.mavlink import decode
-from plume_pilot.vehicle.mavlink.vehicle import wait_for_lockstep_streams
+from plume_pilot.vehicle.mavlink.vehicle import wait_for_lockstep_streams, wait_lockstep_step
 
 QUIET_S = 0.5  # host s: how long a MAVSDK call may neither end nor ask before a blind release
 _SEND_TIMEOUT_S = 1.0  # host s: libmavsdk's sender thread is late with a setpoint
@@ -127,26 +126,19 @@ class LockstepPump:
         """wait_until: apply frames until vehicle time reaches ``t_s`` and the rest of that
         step; hold the first frame stamped later. A link silent for ``timeout_s`` of host
         time ends the wait, stalled."""
-        v, inbox = self.v, self.v.link.inbox
-        w0 = v.host.monotonic()
-        reboots = v.clock.reboots
-        while not v._closed.is_set():
-            item = inbox.peek(0.02)
-            if item is None:
-                silent_s = v.host.monotonic() - max(inbox.last_arrival_mono or w0, w0)
-                if silent_s >= timeout_s:
-                    with v._cond:
-                        v.clock.stall_s = silent_s
-                    return
-                continue
-            t = v.clock.t_s
-            if t is not None and t >= t_s - 1e-6:
-                stamp = decode.stamp_ms(v.state, item[0][1])
-                if stamp is not None and stamp > round(t * 1000):
-                    return
-            self.apply_next(0.0)
-            if v.clock.reboots != reboots:
-                return
+        v = self.v
+        wait_lockstep_step(
+            t_s,
+            timeout_s,
+            stopped=v._closed.is_set,
+            inbox=v.link.inbox,
+            message_of=lambda item: item[0][1],
+            state=v.state,
+            clock=v.clock,
+            cond=v._cond,
+            apply_next=self.apply_next,
+            monotonic=v.host.monotonic,
+        )
 
     def wait_for(self, done: Callable[[], bool], vehicle_s: float) -> bool:
         """Apply frames until ``done()`` or ``vehicle_s`` of vehicle time have passed."""
