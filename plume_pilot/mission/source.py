@@ -223,7 +223,6 @@ class ArrivalRule:
         self._t_dwell_s = 0.0
         self._t_dwell_strong_s: float | None = None
         self._declared_edge: Vec2 | None = None  # the edge the newest declaration rests on
-        self._withdrawn = 0  # declarations withdrawn (odour on the pass, withdraw_m)
 
     def engaged(self, t_s: float) -> bool:
         """Whether the near-source rules (leash, upwind exit, lost) are in force at ``t_s``:
@@ -247,7 +246,6 @@ class ArrivalRule:
             # side, not its upwind end. Track on from this detection.
             self.declared, self._dwell_reason, self._target, self._pass_legs = None, None, None, []
             self.confirmations = 0
-            self._withdrawn += 1
             self._set(ArrivalPhase.TRACK, t_s)
         if self.phase is ArrivalPhase.PASS:
             # Odour on the pass upwind of the edge: the edge, the estimate and the pass's end
