@@ -193,19 +193,25 @@ def fly_full_loop(
     t0 = time.monotonic()
     error = None
     _Current.sitl = sitl
+    # The pilot's event lines (phases, exits, arrival and why), as `plume-pilot fly` prints
+    # them: what explains a flight's outcome when its trajectory alone does not.
+    events = _EventLog(out / "events.log")
     try:
         with sitl:
             try:
-                res = fly_mission(m, vehicle, out, quiet=True)
+                res = fly_mission(m, vehicle, out, status_stream=events)
                 summary = res.summary
             except VehicleError as e:
                 error = f"{type(e).__name__}: {e}"
                 summary = _no_flight_summary(error, flight.autopilot)
     finally:
         _Current.sitl = None
+        events.close()
     wall_s = time.monotonic() - t0
     states, _, final = read_truth(truth)
     lost = list(res.log_errors) if error is None else []
+    if events.error is not None:
+        lost.append(events.error)
     if final is None and sitl.returncode == 3:  # the SITL could not write its truth whole
         lost.append(f"{truth.name}: incomplete (see {out / 'sitl.log'})")
     if lost:  # a flight without its whole record is not judged: the campaign stops on it
@@ -227,6 +233,46 @@ def fly_full_loop(
         }
     )
     return rec
+
+
+class _EventLog:
+    """The pilot's status stream into a file; a failed write is kept, not raised into the
+    flight (the flight's record is then incomplete, and the campaign stops on it)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path, self.error = path, None
+        try:
+            self._f: Any = path.open("w", encoding="utf-8")
+        except OSError as e:
+            self._f, self.error = None, f"{path.name}: {e.strerror or e}"
+
+    def isatty(self) -> bool:
+        return False
+
+    def write(self, text: str) -> None:
+        if self._f is None:
+            return
+        try:
+            self._f.write(text)
+        except OSError as e:
+            self.error = f"{self.path.name}: {e.strerror or e}"
+            self.close()
+
+    def flush(self) -> None:
+        if self._f is not None:
+            try:
+                self._f.flush()
+            except OSError as e:
+                self.error = f"{self.path.name}: {e.strerror or e}"
+                self.close()
+
+    def close(self) -> None:
+        f, self._f = self._f, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError as e:
+                self.error = self.error or f"{self.path.name}: {e.strerror or e}"
 
 
 def _pilot_vehicle(pilot_backend: str, sitl_mode: str, out: Path) -> tuple[Any, int]:
