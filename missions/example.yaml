@@ -73,6 +73,7 @@ arrival:                         # the pilot cannot know the source: no odour li
   goto_timeout_s: 60.0
   near_level: null               # leash, upwind exit and lost engage once a reading >= this (null: at once)
   near_hold_s: null              # with near_level: ... only this long after the newest such reading (null: for good)
+  far_leash_m: null              # before they engage: upwind motion cut this far upwind of the newest detection
   confirm_level: null            # a re-entry confirms the edge only if it met a reading >= this (null: any)
   dwell_s: null                  # also arrive once the edge moved <= dwell_m upwind this long, engaged (null: off)
   dwell_m: 1.0                   # ... with readings >= dwell_level (null: confirm_level, else odour_level)

@@ -15,6 +15,9 @@
 #   threshold is 0.06) and their gaps of clean air are no upwind end: with the rules on
 #   from the first detection they pulled the vehicle back downwind (measured: 0/6 within
 #   2 m, 30 m downwind, meandering 0.2 m/s, seeds 8810-8815);
+# - arrival.far_leash_m: before that, a cast stops drifting upwind 3.5 m past the newest
+#   detection (the upwind component cut, no exit counted): weak readings up to the source
+#   at TI 0.30 left casts drifting on past it, crossing the source line metres to its side;
 # - arrival.confirm_level: a re-entry confirms the edge only if it met a reading >= 40. At
 #   TI 0.05 strong puffs reach 10-14 m downwind; the meander's gaps there were re-entered
 #   among readings of 1-5 and confirmed as the source's end (training seed 5000: a false
@@ -51,6 +54,18 @@ strategy:
 arrival:
   odour_level: 40.0
   near_level: 40.0
+  # Before they engage, a cast without odour stops drifting upwind 3.5 m (the engaged
+  # leash's length) past the newest detection; nothing pulls the vehicle back. Where the
+  # readings stay weak to the end (TI 0.30: 1-20 at 5 m from the source) the casts drifted
+  # on past the source: of the 14 training flights that missed success at r = 2 m, 5 first
+  # crossed the source line 2.2-3.5 m to its side on a cast, 10-28 s after the newest
+  # detection, and 4 on a plume-lost sweep begun upwind of the source. Closed loop on
+  # training seeds 5300-5371 (field.yaml's 72 cells once, full loop), correct/false/missed/
+  # none and success r = 0.5 / 1 / 2 m: without 62/1/8/1, 0.51 / 0.68 / 0.81; with it
+  # 62/1/7/2, 0.61 / 0.82 / 0.90 (8 flights gained success at 2 m, 1 lost it). A narrower
+  # plume-lost sweep near the source (10 m instead of 30) was tried on the same seeds and
+  # gained nothing (0.78 at 2 m, 3 false arrivals): not kept.
+  far_leash_m: 3.5
   confirm_level: 40.0
   max_upwind_of_last_detection_m: 3.5
   upwind_exit_m: 2.0

@@ -98,6 +98,8 @@ def test_bad_sweep_values_are_refused_naming_the_key():
         mission_from_dict({"search": {"sweep": {"width_m": -1}}}, "m.yaml")
     with pytest.raises(Exception, match="arrival.near_level"):
         mission_from_dict({"arrival": {"near_level": 0}}, "m.yaml")
+    with pytest.raises(Exception, match="arrival.far_leash_m"):
+        mission_from_dict({"arrival": {"far_leash_m": -2}}, "m.yaml")
 
 
 # ------------------------------------------------------------------ sweep in the mission
@@ -203,6 +205,23 @@ def test_a_plume_lost_near_the_source_is_swept_for_downwind():
     last = [s for s in samples if s.detected][-1]
     later = [s for s in samples if s.phase == "SWEEP" and s.t_s > last.t_s]
     assert later and later[-1].east_m > last.east_m + 2.0  # it swept on downwind
+
+
+def test_the_far_leash_stops_a_cast_drifting_upwind_of_weak_odour():
+    def odour(t, ned):  # weak odour (below near_level) in a strip north of the start, at first
+        return 10.0 if ned[0] >= 3.0 and t < 15.0 else 0.0
+
+    reach = {}
+    for far in (None, 1.5):
+        m = _mission()
+        m = dataclasses.replace(m, arrival=dataclasses.replace(m.arrival, far_leash_m=far))
+        r, samples = _fly(m, odour)
+        assert not r.arrival.engaged(r.t_last_detection_s)
+        last = [s for s in samples if s.detected][-1]
+        track = [s for s in samples if s.phase == "SEARCH" and s.t_s > last.t_s]
+        reach[far] = last.east_m - min(s.east_m for s in track)  # upwind (west) of it, m
+    assert reach[None] > 3.0  # the casts drift on upwind
+    assert reach[1.5] == pytest.approx(1.5, abs=0.3)  # cut at the leash (the lag's overshoot)
 
 
 def test_a_bounded_sweep_turns_round_at_its_bounds():

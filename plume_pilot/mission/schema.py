@@ -140,6 +140,11 @@ class Arrival:
     # near_level (None: for good). A meandering plume carries strong puffs metres
     # downwind of the source now and then; weak readings since say it is not near.
     near_hold_s: float | None = None
+    # Before they engage: the command's upwind component is cut once the vehicle is this
+    # far upwind of the newest detection (None: not cut). No exit is counted and nothing
+    # pulls the vehicle back: a cast without odour stops drifting upwind, past a source
+    # whose readings were too weak to engage the rules.
+    far_leash_m: float | None = None
     # An upwind exit confirms the edge only if its episode (the contact since the re-entry)
     # had a reading >= confirm_level; a weaker one starts the count again (None: any).
     # A gap in a meandering plume is re-entered among weak, old puffs; the source's end
@@ -171,6 +176,7 @@ class Arrival:
         for n in (
             "near_level",
             "near_hold_s",
+            "far_leash_m",
             "confirm_level",
             "max_entropy_bits",
             "descend_to_m",
