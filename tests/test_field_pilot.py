@@ -368,6 +368,7 @@ def test_the_field_mission_is_the_demo_mission_plus_the_sweep_the_gate_and_the_p
     plain = dataclasses.replace(
         field.arrival,
         near_level=None,
+        far_leash_m=None,
         confirm_level=None,
         dwell_s=None,
         confirm_pass_width_m=None,
@@ -376,6 +377,7 @@ def test_the_field_mission_is_the_demo_mission_plus_the_sweep_the_gate_and_the_p
     assert dataclasses.replace(plain, dwell_m=demo.arrival.dwell_m, dwell_level=None) == demo.arrival
     assert demo.arrival.dwell_s is None  # the demo mission declares as it always did
     assert demo.arrival.confirm_pass_width_m is None and demo.arrival.withdraw_m is None
+    assert demo.arrival.far_leash_m is None
 
 
 # ------------------------------------------------------------------ the field grid keys
