@@ -15,6 +15,7 @@ Each returns the same record: the pilot's declared outcome and the truth's verdi
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import math
@@ -23,8 +24,9 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -240,39 +242,41 @@ class _EventLog:
     flight (the flight's record is then incomplete, and the campaign stops on it)."""
 
     def __init__(self, path: Path) -> None:
-        self.path, self.error = path, None
+        self.path = path
+        self.error: str | None = None
+        self._f: TextIO | None = None
         try:
-            self._f: Any = path.open("w", encoding="utf-8")
+            self._f = path.open("w", encoding="utf-8")
         except OSError as e:
-            self._f, self.error = None, f"{path.name}: {e.strerror or e}"
+            self._failed(e)
 
     def isatty(self) -> bool:
         return False
 
     def write(self, text: str) -> None:
+        self._do(lambda f: f.write(text))
+
+    def flush(self) -> None:
+        self._do(lambda f: f.flush())
+
+    def close(self) -> None:
+        self._do(lambda f: f.close())
+        self._f = None
+
+    def _do(self, op: Callable[[TextIO], object]) -> None:
         if self._f is None:
             return
         try:
-            self._f.write(text)
+            op(self._f)
         except OSError as e:
-            self.error = f"{self.path.name}: {e.strerror or e}"
-            self.close()
+            self._failed(e)
 
-    def flush(self) -> None:
-        if self._f is not None:
-            try:
-                self._f.flush()
-            except OSError as e:
-                self.error = f"{self.path.name}: {e.strerror or e}"
-                self.close()
-
-    def close(self) -> None:
+    def _failed(self, e: OSError) -> None:
+        self.error = self.error or f"{self.path.name}: {e.strerror or e}"
         f, self._f = self._f, None
         if f is not None:
-            try:
+            with contextlib.suppress(OSError):
                 f.close()
-            except OSError as e:
-                self.error = self.error or f"{self.path.name}: {e.strerror or e}"
 
 
 def _pilot_vehicle(pilot_backend: str, sitl_mode: str, out: Path) -> tuple[Any, int]:
