@@ -183,8 +183,14 @@ def test_guided_timeout_fires_at_guid_timeout_in_sim_time_over_udp(client, tmp_p
     assert -p.z > 1.0  # holding in the air
     c.proc.terminate()
     assert c.proc.wait(timeout=20) == 0
-    (ev,) = [r for r in read_truth(truth) if r.get("event") == "guided_timeout"]
-    assert 1.0 < ev["t_s"] - ev["last_setpoint_t_s"] <= 1.0 + STEP_S + 1e-6
+    events = [r for r in read_truth(truth) if r.get("event") == "guided_timeout"]
+    # At 50x a client descheduled for 20 ms of wall misses 1 s of vehicle time, and the
+    # timeout rightly fires mid-stream too: each one fires at GUID_TIMEOUT, the last one
+    # is the stop's.
+    assert events and events[-1]["t_s"] > t_stop
+    for e in events:
+        assert 1.0 < e["t_s"] - e["last_setpoint_t_s"] <= 1.0 + STEP_S + 1e-6
+    ev = events[-1]
     lag_s = ev["last_setpoint_t_s"] - c.sent_setpoints[-1] / 1000
     assert lag_s >= -1e-6 and (speed != "1" or lag_s < 0.2)
 
