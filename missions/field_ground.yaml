@@ -6,6 +6,10 @@
 # detections 10 m downwind at 2 m, 2 m downwind at 0.5 m), so the upwind edge read at 2 m
 # lies 10 m short of the source. 0.5 m: about two rotor diameters of a 1.5 kg multicopter
 # above ground (ground effect small), chosen from that profile, not from flights.
+# The rules missions/field.yaml gained since (wind_settle_s, confirm_pass_width_m, withdraw_m,
+# the dwell, far_leash_m) are not here: none was flown over a ground source, and far_leash_m
+# would cut the approach 3.5 m past the newest detection, where at 2 m the odour ends about
+# 10 m short of the source.
 #
 # The field mission: the demo mission (missions/demo.yaml; its navigator, line hold and
 # arrival rule unchanged) for a start outside the plume, tens of metres downwind, in a
