@@ -4,7 +4,8 @@ decisions (:mod:`.search`) and the runner that flies one (:mod:`.runner`).
 A mission is: arm, take off, optionally fly to a transit waypoint, then search the plume
 with the navigator until a rule ends the flight, then the end action. The pilot never
 knows where the source is, so arrival is declared from the odour itself: leaving the
-plume upwind, re-entering it, and finding its upwind edge where it was (:mod:`.source`).
+plume upwind, re-entering it, and finding its upwind edge where it was (:mod:`.source`, on
+:mod:`.upwind_edge` in :mod:`.wind_frame`).
 """
 
 from plume_pilot.mission.executor import MissionRunner
@@ -41,15 +42,10 @@ from plume_pilot.mission.schema import (
     mission_from_dict,
 )
 from plume_pilot.mission.search import PlumeSearch
-from plume_pilot.mission.source import (
-    ArrivalPhase,
-    ArrivalRule,
-    SourceEstimate,
-    UpwindEdge,
-    WindFrame,
-    leash_velocity,
-)
+from plume_pilot.mission.source import ArrivalPhase, ArrivalRule
 from plume_pilot.mission.sweep import CrosswindSweep, leg_length_m, sweep_waypoint
+from plume_pilot.mission.upwind_edge import SourceEstimate, UpwindEdge
+from plume_pilot.mission.wind_frame import WindFrame, leash_velocity
 
 __all__ = [
     "SAMPLE_FIELDS",

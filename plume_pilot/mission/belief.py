@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from plume_pilot.infotaxis import InfotaxisNavigator
-from plume_pilot.mission.source import SourceEstimate
+from plume_pilot.mission.upwind_edge import SourceEstimate
 from plume_pilot.navigation import NavigatorParams, Strategy
 
 

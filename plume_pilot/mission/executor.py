@@ -29,7 +29,7 @@ from plume_pilot.mission.rules import (
 from plume_pilot.mission.sample import MissionPhase, Sample
 from plume_pilot.mission.schema import Action, Mission, check_flyable
 from plume_pilot.mission.search import PlumeSearch
-from plume_pilot.mission.source import SourceEstimate
+from plume_pilot.mission.upwind_edge import SourceEstimate
 from plume_pilot.vehicle.base import (
     CommandRejected,
     LandedState,

@@ -17,8 +17,10 @@ from plume_pilot.mission.belief import belief_estimate
 from plume_pilot.mission.outcome import MissionEnd, Outcome
 from plume_pilot.mission.rules import PlumeLostRule, line_hold_velocity
 from plume_pilot.mission.schema import Action, Mission
-from plume_pilot.mission.source import ArrivalPhase, ArrivalRule, SourceEstimate, leash_velocity
+from plume_pilot.mission.source import ArrivalPhase, ArrivalRule
 from plume_pilot.mission.sweep import CrosswindSweep
+from plume_pilot.mission.upwind_edge import SourceEstimate
+from plume_pilot.mission.wind_frame import leash_velocity
 from plume_pilot.navigation import Phase
 from plume_pilot.vehicle.base import Telemetry, Vehicle
 

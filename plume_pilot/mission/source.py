@@ -3,12 +3,11 @@ source there is no odour, so a vehicle that leaves the plume *upwind* has passed
 
 The parts, each small, in vehicle time (see :class:`plume_pilot.mission.schema.Arrival`):
 
-* :class:`WindFrame`: the mean wind direction (an exponential average of the measured
-  wind), so detections can be ranked by how far upwind they lie.
-* :func:`leash_velocity`: the upwind component of a command is cut once the vehicle is
-  ``max_upwind_of_last_detection_m`` upwind of the newest detection.
-* :class:`UpwindEdge`: the detections' upwind edge per plume *episode* (contact between two
-  exits) and the source estimate from it, with an uncertainty.
+* :mod:`plume_pilot.mission.wind_frame`: the mean wind direction, so detections can be
+  ranked by how far upwind they lie, and the leash (the upwind component of a command cut
+  once the vehicle is ``max_upwind_of_last_detection_m`` upwind of the newest detection).
+* :mod:`plume_pilot.mission.upwind_edge`: the detections' upwind edge per plume *episode*
+  (contact between two exits) and the source estimate from it, with an uncertainty.
 * :class:`ArrivalRule`: the state machine: track (navigator, leashed) -> on an upwind exit
   (or no odour for ``lost_s`` after a strong reading; an upwind exit too once the vehicle
   was ``upwind_exit_m`` upwind of the newest detection) return downwind to re-enter (and
@@ -28,145 +27,12 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from plume_pilot.mission.confirm_pass import pass_waypoints
 from plume_pilot.mission.rules import transit_velocity
 from plume_pilot.mission.schema import Arrival
-
-Vec2 = tuple[float, float]
-
-
-class WindFrame:
-    """Unit vector of the mean (downwind) wind direction, averaged over ``tau_s`` of vehicle
-    time: the puffs travel with the mean flow, the instantaneous wind meanders."""
-
-    def __init__(self, tau_s: float) -> None:
-        self.tau_s = tau_s
-        self._mean: Vec2 | None = None
-        self._t_s: float | None = None
-
-    def update(self, t_s: float, wind_ne_m_s: Vec2 | None) -> None:
-        if wind_ne_m_s is None or not all(math.isfinite(w) for w in wind_ne_m_s):
-            return
-        if math.hypot(*wind_ne_m_s) < 1e-6:
-            return
-        if self._mean is None:
-            self._mean = (float(wind_ne_m_s[0]), float(wind_ne_m_s[1]))
-        else:
-            k = min(1.0, max(0.0, t_s - (self._t_s or t_s)) / self.tau_s)
-            self._mean = (
-                self._mean[0] + k * (wind_ne_m_s[0] - self._mean[0]),
-                self._mean[1] + k * (wind_ne_m_s[1] - self._mean[1]),
-            )
-        self._t_s = t_s
-
-    @property
-    def downwind(self) -> Vec2 | None:
-        """The downwind unit vector (north, east); None before a usable wind."""
-        if self._mean is None:
-            return None
-        w = math.hypot(*self._mean)
-        return None if w < 1e-6 else (self._mean[0] / w, self._mean[1] / w)
-
-    def along_m(self, ne_m: Vec2) -> float:
-        """Position along the mean wind (downwind positive), m."""
-        u = self.downwind or (1.0, 0.0)
-        return ne_m[0] * u[0] + ne_m[1] * u[1]
-
-
-def leash_velocity(
-    pos_ne_m: Vec2, vel_ne_m_s: Vec2, last_ne_m: Vec2, downwind: Vec2, max_upwind_m: float
-) -> tuple[Vec2, bool]:
-    """The command with its upwind component removed once the vehicle is more than
-    ``max_upwind_m`` upwind of the newest detection ``last_ne_m``; and whether it was."""
-    upwind_of_last = (last_ne_m[0] - pos_ne_m[0]) * downwind[0] + (last_ne_m[1] - pos_ne_m[1]) * downwind[1]
-    if upwind_of_last < max_upwind_m:
-        return vel_ne_m_s, False
-    v_down = vel_ne_m_s[0] * downwind[0] + vel_ne_m_s[1] * downwind[1]
-    if v_down >= 0.0:
-        return vel_ne_m_s, True
-    return (vel_ne_m_s[0] - v_down * downwind[0], vel_ne_m_s[1] - v_down * downwind[1]), True
-
-
-@dataclass(frozen=True)
-class SourceEstimate:
-    """Where the pilot believes the source is (local NED north/east, m), how sure it is (m)
-    and from how many plume re-entries."""
-
-    north_m: float
-    east_m: float
-    uncertainty_m: float
-    n_reentries: int
-    edge_odour: float  # the strongest reading among the edge detections
-
-    def as_dict(self) -> dict:
-        return {
-            "north_m": self.north_m,
-            "east_m": self.east_m,
-            "uncertainty_m": self.uncertainty_m,
-            "n_reentries": self.n_reentries,
-        }
-
-
-class UpwindEdge:
-    """The detections' upwind edge. Each plume *episode* (from a re-entry to the next upwind
-    exit) contributes its most upwind detection; the edge is the most upwind of them (a
-    point source has no odour upwind of itself), the estimate lies ``edge_offset_m`` further
-    upwind, and its uncertainty is the RMS distance from it of the episodes' edges since
-    the edge last moved."""
-
-    def __init__(self, cfg: Arrival, frame: WindFrame) -> None:
-        self.cfg, self.frame = cfg, frame
-        # (north, east, reading) of each ended episode's most upwind detection.
-        self.episodes: list[tuple[float, float, float]] = []
-        self._current: list[tuple[float, float, float]] = []
-        self.last_ne_m: Vec2 | None = None
-        self.strongest = 0.0
-        # The episodes since the edge last moved upwind: those the estimate rests on.
-        self.since = 0
-        self.episode_peak = 0.0  # the strongest reading of the newest ended episode
-
-    def add(self, ne_m: Vec2, reading: float) -> None:
-        self._current.append((float(ne_m[0]), float(ne_m[1]), float(reading)))
-        self.last_ne_m = (float(ne_m[0]), float(ne_m[1]))
-        self.strongest = max(self.strongest, float(reading))
-
-    def _most_upwind(self, points: list[tuple[float, float, float]]) -> tuple[float, float, float]:
-        return min(points, key=lambda p: self.frame.along_m((p[0], p[1])))
-
-    def edge(self, ended_only: bool = False) -> tuple[float, float, float] | None:
-        """The most upwind detection (of the ended episodes only, if asked)."""
-        cur = [self._most_upwind(self._current)] if self._current and not ended_only else []
-        pts = self.episodes + cur
-        return self._most_upwind(pts) if pts else None
-
-    def end_episode(self) -> tuple[float, float, float] | None:
-        """Close the current episode (an upwind exit); its most upwind detection, or None if
-        it had no detection."""
-        if not self._current:
-            return None
-        e = self._most_upwind(self._current)
-        self.episodes.append(e)
-        self.episode_peak = max(p[2] for p in self._current)
-        self._current = []
-        return e
-
-    def edge_moved(self) -> None:
-        """The newest ended episode moved the edge: earlier ones no longer count."""
-        self.since = len(self.episodes) - 1
-
-    def estimate(self, n_reentries: int) -> SourceEstimate | None:
-        e = self.edge()
-        if e is None:
-            return None
-        u = self.frame.downwind or (0.0, 0.0)
-        off = self.cfg.edge_offset_m
-        n, east = e[0] - off * u[0], e[1] - off * u[1]
-        pts = self.episodes[self.since :] or [e]
-        rms = math.sqrt(sum((p[0] - n) ** 2 + (p[1] - east) ** 2 for p in pts) / len(pts))
-        return SourceEstimate(n, east, max(rms, self.cfg.min_uncertainty_m), n_reentries, e[2])
-
+from plume_pilot.mission.upwind_edge import SourceEstimate, UpwindEdge
+from plume_pilot.mission.wind_frame import Vec2, WindFrame, leash_velocity
 
 # Time kept in hand when the confirming pass gives way to the mission's time limit, s.
 _PASS_MARGIN_S = 5.0
