@@ -12,8 +12,13 @@ from plume_pilot.infotaxis_model import EncounterModel, InfotaxisParams
 from plume_pilot.navigation import NavigatorParams, Strategy
 
 # Stated tolerances: ln b after the factors, and Delta S (sums left to right vs pairwise;
-# cells below 1e-30 of belief left out of the kernel's sums).
+# cells below 1e-30 of belief left out of the kernel's sums). ln b also to 1e-12 absolute,
+# which is b to 1e-12 relative: a cell near ln b = 0 is a difference of terms of order 1-100,
+# whose last bits move with the SIMD loops numpy picks for the machine: on an AVX-512 CPU
+# (numpy's X86_V4) one cell in 115,200 was 3.5e-14 apart, 2.8e-12 relative, after 1,200
+# steps; with NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL" it met rtol 1e-12 alone.
 _LOG_B_RTOL = 1e-12
+_LOG_B_ATOL = 1e-12
 _DS_ATOL = 1e-11
 
 
@@ -51,7 +56,7 @@ def test_no_detection_factors_match_the_reference() -> None:
     idx = np.arange(0, 200, 2)
     ref._flush_clean(idx)
     fast._flush_clean(idx)
-    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=1e-300)
+    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=_LOG_B_ATOL)
     assert np.array_equal(fast.leg_start, ref.leg_start) and np.array_equal(fast.leg_clean_s, ref.leg_clean_s)
 
 
@@ -61,7 +66,7 @@ def test_detection_factors_match_the_reference(dt_s: float) -> None:
     idx = np.arange(1, 200, 3)
     ref._hit(idx, dt_s)
     fast._hit(idx, dt_s)
-    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=1e-300)
+    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=_LOG_B_ATOL)
 
 
 @pytest.mark.parametrize(
@@ -88,7 +93,7 @@ def test_entropy_terms_and_decisions_match_the_reference(params: NavigatorParams
     idx = np.arange(300)
     d_ref = ref.expected_entropy_change(idx)
     d_fast = fast.expected_entropy_change(idx)
-    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=1e-300)
+    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=_LOG_B_ATOL)
     np.testing.assert_allclose(d_fast, d_ref, rtol=0, atol=_DS_ATOL)
     # The same move wherever the best is ahead of the second by more than the tolerance.
     srt = np.sort(d_ref, axis=1)
@@ -115,7 +120,7 @@ def test_the_same_flights_from_the_same_detections() -> None:
         assert np.array_equal(a, b), f"step {k}"
     for key, v in ref.counters().items():
         assert np.array_equal(fast.counters()[key], v), key
-    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=1e-300)
+    np.testing.assert_allclose(fast.log_b, ref.log_b, rtol=_LOG_B_RTOL, atol=_LOG_B_ATOL)
 
 
 def test_the_runner_flies_the_compiled_twin_and_the_same_twins() -> None:
