@@ -74,6 +74,11 @@ arrival:
   lost_s: 10.0
   confirm_m: 1.0
   edge_offset_m: 0.8
+  # The pass ends 3.5 m upwind of the edge (the leash). At TI 0.05 the edge can lie 3-4 m
+  # downwind of the source, so the pass turns back short of it; a pass to 5 m (leash 5.0,
+  # confirm_pass_m 4.2) was tried on training seeds 5300-5371: 62/1/7/2 -> 64/1/5/2, success
+  # r = 2 m 0.90 -> 0.90 (one flight gained, one lost), final distance p90 3.2 -> 4.8 m: not
+  # kept.
   confirm_pass_m: 2.7
   # The pass zigzags 2 m either side of the line, and odour met on it more than 1.8 m
   # (edge_offset_m + confirm_m) upwind of the edge the arrival rested on withdraws the
