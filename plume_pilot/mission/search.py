@@ -20,7 +20,6 @@ from plume_pilot.mission.schema import Action, Mission
 from plume_pilot.mission.source import ArrivalPhase, ArrivalRule
 from plume_pilot.mission.sweep import CrosswindSweep
 from plume_pilot.mission.upwind_edge import SourceEstimate
-from plume_pilot.mission.wind_frame import leash_velocity
 from plume_pilot.navigation import Phase
 from plume_pilot.vehicle.base import Telemetry, Vehicle
 
@@ -108,7 +107,6 @@ class PlumeSearch:
         else:
             self._check_entropy(t)
             vn, ve = self.arrival.step(t, pos, (vn, ve), wind)
-            vn, ve = self._far_leash(t, pos, (vn, ve))
             if self.arrival.phase is not before:
                 self.event(self._phase_text(before))
             if self.sweeping:
@@ -116,15 +114,6 @@ class PlumeSearch:
         if self.arrival.arrived:
             raise MissionEnd(Outcome.ARRIVED, self.arrival.reason(), self.mission.end_action)
         return vn, ve, detected
-
-    def _far_leash(self, t_s: float, pos_ne_m: Vec2, vel_ne_m_s: Vec2) -> Vec2:
-        """``arrival.far_leash_m``: the tracking command's upwind component cut that far
-        upwind of the newest detection while the near-source rules are not engaged."""
-        a, far = self.arrival, self.mission.arrival.far_leash_m
-        last, down = a.edge.last_ne_m, a.frame.downwind
-        if far is None or last is None or down is None or a.phase is not ArrivalPhase.TRACK or a.engaged(t_s):
-            return vel_ne_m_s
-        return leash_velocity(pos_ne_m, vel_ne_m_s, last, down, far)[0]
 
     @property
     def source_estimate(self) -> SourceEstimate | None:

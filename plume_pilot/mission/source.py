@@ -19,7 +19,8 @@ The parts, each small, in vehicle time (see :class:`plume_pilot.mission.schema.A
 Far downwind a meandering plume is patchy: its gaps of clean air are no upwind end. With
 ``near_level`` the leash, the upwind exit and ``lost_s`` are in force only once (with
 ``near_hold_s``: only while) a strong reading says the source is near, and with
-``confirm_level`` only a re-entry among strong readings confirms the edge.
+``confirm_level`` only a re-entry among strong readings confirms the edge; before they
+engage, ``far_leash_m`` is a leash of its own (no exit counted).
 """
 
 from __future__ import annotations
@@ -267,6 +268,25 @@ class ArrivalRule:
         return (n, east)
 
     def step(self, t_s: float, pos_ne_m: Vec2, nav_vel_ne_m_s: Vec2, wind_ne_m_s: Vec2 | None) -> Vec2:
+        """The command for this step (the navigator's ``nav_vel_ne_m_s`` while tracking)."""
+        vel = self._step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
+        return self._far_leash(t_s, pos_ne_m, vel)
+
+    def _far_leash(self, t_s: float, pos_ne_m: Vec2, vel_ne_m_s: Vec2) -> Vec2:
+        """``far_leash_m``: the tracking command's upwind component cut that far upwind of
+        the newest detection while the near-source rules are not engaged."""
+        far, last, down = self.cfg.far_leash_m, self.edge.last_ne_m, self.frame.downwind
+        if (
+            far is None
+            or last is None
+            or down is None
+            or self.phase is not ArrivalPhase.TRACK
+            or self.engaged(t_s)
+        ):
+            return vel_ne_m_s
+        return leash_velocity(pos_ne_m, vel_ne_m_s, last, down, far)[0]
+
+    def _step(self, t_s: float, pos_ne_m: Vec2, nav_vel_ne_m_s: Vec2, wind_ne_m_s: Vec2 | None) -> Vec2:
         c = self.cfg
         self.frame.update(t_s, wind_ne_m_s)
         u = self.frame.downwind
@@ -279,7 +299,7 @@ class ArrivalRule:
             if self._pass_legs and not self._pass_late(t_s, pos_ne_m):
                 self._target = self._pass_legs.pop(0)
                 self._set(ArrivalPhase.PASS, t_s)
-                return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
+                return self._step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
             # Pass done: the estimate from the edge as it now is (odour on the pass moved it).
             self.declared = self._estimate()
             assert self.declared is not None  # the edge has a detection, so an estimate
@@ -298,7 +318,7 @@ class ArrivalRule:
                 f"of readings >= {self._dwell_level:g}"
             )
             self._declare_edge(t_s)
-            return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
+            return self._step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
         if self.phase is ArrivalPhase.TRACK and not self.engaged(t_s):
             self.leashed = False
             return nav_vel_ne_m_s
@@ -318,7 +338,7 @@ class ArrivalRule:
             probed = c.upwind_exit_m is not None and self.upwind_since_detection_m >= c.upwind_exit_m
             self._exit(t_s, upwind=self.leashed or probed)
             if self.declared_phase:
-                return self.step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
+                return self._step(t_s, pos_ne_m, nav_vel_ne_m_s, wind_ne_m_s)
         if self.phase is ArrivalPhase.RETURN:
             assert self._target is not None  # set whenever the phase is PASS, GOTO or RETURN
             (vn, ve), dist = transit_velocity(pos_ne_m, self._target, c.return_speed_m_s)
