@@ -5,7 +5,7 @@ zigzag) until the first detection, then hands over to the moth navigator; everyt
 (take-off, failsafes, geofence clamping, arrival, end action, Ctrl-C -> hold, exit codes)
 is the stock runner's, and it logs as ``fly`` does, through the same call
 (:func:`plume_pilot.flight.fly_mission` with ``runner=``): ``flight.tlog``,
-``trajectory.csv`` and ``summary.json`` in ``--log DIR`` (default
+``trajectory.csv``, ``events.log`` and ``summary.json`` in ``--log DIR`` (default
 ``./flight-logs/<timestamp>``).
 
     .venv/bin/python missions/example_script.py --connect udpin:0.0.0.0:14540 --log flight-logs/sweep

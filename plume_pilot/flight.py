@@ -1,8 +1,10 @@
 """Fly a mission on a connected vehicle and write its logs: the library under ``plume-pilot fly``.
 
-Logs (in ``log_dir``): ``trajectory.csv`` (one row per navigator step, flushed as written)
-and ``summary.json`` (outcome, times, metrics); the vehicle backend writes ``flight.tlog``
-(every MAVLink frame received and sent) when asked to (:data:`TLOG_NAME` in ``log_dir``).
+Logs (in ``log_dir``): ``trajectory.csv`` (one row per navigator step, flushed as written),
+``events.log`` (the status lines: phases, failsafes, the arrival and why; written whatever
+``quiet`` says, flushed line by line) and ``summary.json`` (outcome, times, metrics); the
+vehicle backend writes ``flight.tlog`` (every MAVLink frame received and sent) when asked to
+(:data:`TLOG_NAME` in ``log_dir``).
 
 A flight that never connected leaves only ``summary.json`` (outcome ``no_connection`` and
 why; plus the tlog of what was sent while trying, if the link opened). A log that cannot
@@ -13,6 +15,7 @@ not be written either, :attr:`FlightResult.log_errors` does.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -43,6 +46,8 @@ from plume_pilot.vehicle import Vehicle, VehicleError
 
 # The vehicle backend's log in a flight's log directory (MavlinkVehicle(tlog=...)).
 TLOG_NAME = "flight.tlog"
+# The status lines of a flight, as the console shows them, in its log directory.
+EVENTS_NAME = "events.log"
 # The outcome of a flight whose vehicle never answered (no mission Outcome: nothing flew).
 NO_CONNECTION = "no_connection"
 
@@ -153,17 +158,60 @@ class FlightResult:
     summary_written: bool = True
 
 
-class _Status:
-    """Terse status lines on change; a one-line live status when stderr is a terminal."""
+class EventLog:
+    """A flight's status lines in a file, flushed line by line. A failed write is kept in
+    :attr:`error`, not raised into the flight: the lines are its narrative, not its control
+    (the flight's record is then incomplete, and its summary says so)."""
 
-    def __init__(self, quiet: bool = False, stream=None) -> None:
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.error: str | None = None
+        self._f: TextIO | None = None
+        try:
+            self._f = path.open("w", encoding="utf-8")
+        except OSError as e:
+            self._failed(e)
+
+    def line(self, text: str) -> None:
+        if self._f is None:
+            return
+        try:
+            self._f.write(text)
+            self._f.flush()
+        except OSError as e:
+            self._failed(e)
+
+    def close(self) -> None:
+        f, self._f = self._f, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError as e:
+                self._failed(e)
+
+    def _failed(self, e: OSError) -> None:
+        self.error = self.error or f"{self.path.name}: {e.strerror or e}"
+        f, self._f = self._f, None
+        if f is not None:
+            with contextlib.suppress(OSError):
+                f.close()
+
+
+class _Status:
+    """Terse status lines on change (also into ``events``, quiet or not); a one-line live
+    status when stderr is a terminal."""
+
+    def __init__(self, quiet: bool = False, stream=None, events: EventLog | None = None) -> None:
         self.out = stream or sys.stderr
         self.quiet = quiet
+        self.events = events
         self.tty = self.out.isatty() and not quiet
         self._last = 0.0
         self._live = False
 
     def event(self, t_s: float, text: str) -> None:
+        if self.events is not None:
+            self.events.line(f"[{t_s:8.2f}s] {text}\n")
         if self.quiet:
             return
         if self._live:
@@ -217,7 +265,8 @@ def fly_mission(
     on_connected: Callable[[], None] | None = None,
     runner: Callable[..., MissionRunner] = MissionRunner,
 ) -> FlightResult:
-    """Connect, fly ``mission`` and write the CSV and summary into ``log_dir``.
+    """Connect, fly ``mission`` and write the CSV, the event lines and the summary into
+    ``log_dir``.
 
     ``stop_event`` (optional) is polled: setting it is the in-process Ctrl-C (a
     :class:`StopRequest` also says what asked for the stop, for the outcome's reason).
@@ -234,6 +283,10 @@ def fly_mission(
         vehicle.close()
         _no_connection(log_dir, mission, vehicle, e, time.time() - t_wall0)
         raise
+    # Opened once the vehicle answered, as the CSV: a flight that never connected leaves
+    # only its summary.
+    events = EventLog(log_dir / EVENTS_NAME) if log_dir is not None else None
+    status.events = events
     try:
         if on_connected is not None:
             on_connected()
@@ -252,8 +305,10 @@ def fly_mission(
     finally:
         log.close()
         vehicle.close()
+        if events is not None:
+            events.close()
     summary = _summary(mission, vehicle, outcome, runner_, log, stream, t_wall0)
-    errors = [e for e in (log.error, _tlog_error(vehicle)) if e]
+    errors = [e for e in (log.error, events and events.error, _tlog_error(vehicle)) if e]
     if errors:
         summary["log_errors"] = errors  # only then: a whole flight's summary is as before
     res = FlightResult(outcome, summary, log_dir, stream, errors)

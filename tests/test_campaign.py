@@ -379,16 +379,3 @@ def test_the_sitl_front_end_exits_when_its_worker_is_already_gone():
     assert gone.returncode == 1 and "usage" not in gone.stdout
     ours = run(os.getpid())
     assert ours.returncode == 0 and "usage" in ours.stdout
-
-
-def test_an_event_log_that_cannot_be_written_is_kept_as_an_error_not_raised(tmp_path):
-    from plume_pilot.campaign.flights import _EventLog
-
-    log = _EventLog(tmp_path / "missing" / "events.log")
-    log.write("[    0.01s] connected\n")  # the flight goes on
-    log.flush()
-    assert log.error is not None and log.error.startswith("events.log: ")
-    good = _EventLog(tmp_path / "events.log")
-    good.write("line\n")
-    good.close()
-    assert good.error is None and (tmp_path / "events.log").read_text() == "line\n"

@@ -44,7 +44,8 @@ def test_a_scripted_mission_logs_as_fly_does(sitl_factory, tmp_path: Path, capsy
         out = capsys.readouterr().out
         assert f"logs in {d}" in out, out
         assert rc in (0, 1), out
-        assert {p.name for p in d.iterdir()} == {"flight.tlog", "trajectory.csv", "summary.json"}
+        names = {p.name for p in d.iterdir()}
+        assert names == {"flight.tlog", "trajectory.csv", "events.log", "summary.json"}
         logs[face] = _logs(d)
     (fh, frows, fsum, ftypes), (sh, srows, ssum, stypes) = logs["fly"], logs["script"]
     assert sh == fh == list(SAMPLE_FIELDS) and len(srows) > 50

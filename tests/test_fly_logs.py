@@ -6,6 +6,7 @@ Flown on the in-process fake vehicle; the full disk is injected (tests/diskfull.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import socket
 from pathlib import Path
@@ -15,7 +16,7 @@ from diskfull import full_disk
 
 from plume_common import resources
 from plume_pilot.cli import main
-from plume_pilot.flight import fly_mission
+from plume_pilot.flight import EventLog, fly_mission
 from plume_pilot.mission import SAMPLE_FIELDS, load_mission
 from plume_pilot.vehicle.fake import FakeVehicle
 
@@ -59,7 +60,7 @@ def test_a_disk_with_no_room_for_the_summary_either_is_reported(
     assert not res.summary_written
     assert any(e.startswith("summary.json: No space left on device") for e in res.log_errors)
     # Never a partial summary: none, and no temporary file left behind.
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["trajectory.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["events.log", "trajectory.csv"]
 
 
 def test_the_header_not_fitting_ends_before_take_off(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -68,6 +69,45 @@ def test_the_header_not_fitting_ends_before_take_off(tmp_path: Path, monkeypatch
     res = fly_mission(EXAMPLE, v, tmp_path, quiet=True)
     assert res.outcome.exit_code == 3 and res.summary["times_s"]["takeoff"] is None
     assert not v.armed or v.pos[2] > -0.1  # never flew without its log
+
+
+def test_the_event_lines_are_logged_as_the_console_shows_them_and_when_quiet(tmp_path: Path) -> None:
+    console = io.StringIO()  # not a terminal: the event lines only, no live status
+    loud = fly_mission(EXAMPLE, _fake(), tmp_path / "loud", status_stream=console)
+    lines = (tmp_path / "loud" / "events.log").read_text()
+    assert lines == console.getvalue()
+    assert lines.splitlines()[0].endswith("] connected: fake mode HOLD")
+    assert f" END {loud.outcome.outcome}: {loud.outcome.reason}" in lines
+    quiet = fly_mission(EXAMPLE, _fake(), tmp_path / "quiet", quiet=True)
+    assert (tmp_path / "quiet" / "events.log").read_text() == lines
+    assert quiet.outcome == loud.outcome and not quiet.log_errors
+
+
+def test_a_full_disk_under_the_event_lines_does_not_end_the_flight_and_is_reported(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    whole = fly_mission(EXAMPLE, _fake(), tmp_path / "whole", quiet=True)
+    disk = full_disk(monkeypatch, tmp_path / "full", 100, only={"events.log"})
+    res = fly_mission(EXAMPLE, _fake(), tmp_path / "full", quiet=True)
+    assert disk.refused == ["events.log"]
+    # The lines are the flight's narrative, not its control: it flies on as it would have.
+    assert res.outcome == whole.outcome and res.summary["samples"] == whole.summary["samples"]
+    assert res.log_errors == ["events.log: No space left on device"]
+    assert json.loads((tmp_path / "full" / "summary.json").read_text())["log_errors"] == res.log_errors
+    kept = (tmp_path / "full" / "events.log").read_text()
+    assert len(kept) == 100 and (tmp_path / "whole" / "events.log").read_text().startswith(kept)
+
+
+def test_an_event_log_that_cannot_be_opened_is_kept_as_an_error_not_raised(tmp_path: Path) -> None:
+    log = EventLog(tmp_path / "missing" / "events.log")
+    log.line("[    0.01s] connected\n")  # the flight goes on
+    log.close()
+    assert log.error is not None and log.error.startswith("events.log: ")
+    good = EventLog(tmp_path / "events.log")
+    good.line("line\n")
+    assert (tmp_path / "events.log").read_text() == "line\n"  # flushed as written
+    good.close()
+    assert good.error is None
 
 
 class _FakeMavlink:

@@ -15,7 +15,6 @@ Each returns the same record: the pilot's declared outcome and the truth's verdi
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import errno
 import math
@@ -24,9 +23,8 @@ import signal
 import socket
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -195,25 +193,21 @@ def fly_full_loop(
     t0 = time.monotonic()
     error = None
     _Current.sitl = sitl
-    # The pilot's event lines (phases, exits, arrival and why), as `plume-pilot fly` prints
-    # them: what explains a flight's outcome when its trajectory alone does not.
-    events = _EventLog(out / "events.log")
     try:
         with sitl:
             try:
-                res = fly_mission(m, vehicle, out, status_stream=events)
+                # Nothing on the console; fly_mission writes the event lines (phases, exits,
+                # the arrival and why) into out/events.log, as for `plume-pilot fly`.
+                res = fly_mission(m, vehicle, out, quiet=True)
                 summary = res.summary
             except VehicleError as e:
                 error = f"{type(e).__name__}: {e}"
                 summary = _no_flight_summary(error, flight.autopilot)
     finally:
         _Current.sitl = None
-        events.close()
     wall_s = time.monotonic() - t0
     states, _, final = read_truth(truth)
     lost = list(res.log_errors) if error is None else []
-    if events.error is not None:
-        lost.append(events.error)
     if final is None and sitl.returncode == 3:  # the SITL could not write its truth whole
         lost.append(f"{truth.name}: incomplete (see {out / 'sitl.log'})")
     if lost:  # a flight without its whole record is not judged: the campaign stops on it
@@ -235,48 +229,6 @@ def fly_full_loop(
         }
     )
     return rec
-
-
-class _EventLog:
-    """The pilot's status stream into a file; a failed write is kept, not raised into the
-    flight (the flight's record is then incomplete, and the campaign stops on it)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.error: str | None = None
-        self._f: TextIO | None = None
-        try:
-            self._f = path.open("w", encoding="utf-8")
-        except OSError as e:
-            self._failed(e)
-
-    def isatty(self) -> bool:
-        return False
-
-    def write(self, text: str) -> None:
-        self._do(lambda f: f.write(text))
-
-    def flush(self) -> None:
-        self._do(lambda f: f.flush())
-
-    def close(self) -> None:
-        self._do(lambda f: f.close())
-        self._f = None
-
-    def _do(self, op: Callable[[TextIO], object]) -> None:
-        if self._f is None:
-            return
-        try:
-            op(self._f)
-        except OSError as e:
-            self._failed(e)
-
-    def _failed(self, e: OSError) -> None:
-        self.error = self.error or f"{self.path.name}: {e.strerror or e}"
-        f, self._f = self._f, None
-        if f is not None:
-            with contextlib.suppress(OSError):
-                f.close()
 
 
 def _pilot_vehicle(pilot_backend: str, sitl_mode: str, out: Path) -> tuple[Any, int]:

@@ -106,7 +106,8 @@ def _reported(r: dict) -> int:
     print(f"pilot {claim}: {agree}")
     print(f"result (ground truth): {'SUCCESS, reached the source' if v['success'] else 'NOT REACHED'}")
     print(
-        f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, summary.json, truth.jsonl, verdict.json"
+        f"logs: {r['out_dir']} (flight.tlog, trajectory.csv, events.log, summary.json, truth.jsonl, "
+        "verdict.json"
         f"{', flight.png' if r['png'] else ''})"
     )
     return 0 if v["success"] else 1

@@ -2,9 +2,10 @@
 
 Logs (in ``--log DIR``, default ``./flight-logs/<timestamp>``): ``flight.tlog`` (every
 MAVLink frame received and sent, the standard telemetry-log format pymavlink, MAVProxy and
-mavlogdump read), ``trajectory.csv`` (one row per navigator step) and ``summary.json``
-(outcome, times, metrics). Exit codes: 0 arrival declared, 1 mission ended safely without
-arrival, 2 bad input, 3 link or vehicle failure, 130 interrupted (Ctrl-C: hold, then exit).
+mavlogdump read), ``trajectory.csv`` (one row per navigator step), ``events.log`` (the
+status lines, written with ``--quiet`` too) and ``summary.json`` (outcome, times,
+metrics). Exit codes: 0 arrival declared, 1 mission ended safely without arrival, 2 bad
+input, 3 link or vehicle failure, 130 interrupted (Ctrl-C: hold, then exit).
 
 ``--odour serial:...`` / ``udp:...`` reads the odour from a sensor on the companion computer
 (:mod:`plume_pilot.sensors`) in place of the autopilot's NAMED_VALUE_FLOAT "ODOR"; the
