@@ -10,7 +10,9 @@
 # "A source on the ground", has the straight-upwind and no-descent comparisons.
 # Held out, seeds 10200-10247 (this file; docs/field_ground_campaign_10200.md): 43/2/3/0,
 # success r=2 m 0.88 [0.75, 0.94] against straight upwind (SITL) 0.62, paired +0.25
-# [+0.10, +0.40]; final distance median 0.6 m.
+# [+0.10, +0.40]; final distance median 0.6 m. Again on seeds 12200-12247 at 724899d
+# (--seed 12200; docs/field_ground_campaign_12200.md): 43/0/5/0, 0.88 [0.75, 0.94] against
+# 0.65, paired +0.23 [+0.06, +0.40]; final distance median 0.6 m.
 name: field_ground
 description: A source on the ground, the vehicle descending to 0.5 m once it has found the plume.
 mission: ../field_ground.yaml
