@@ -7,7 +7,7 @@
 # that older copy. On this one, infotaxis over the whole field grid (training seeds
 # 5700-5723, one flight per cell of missions/campaign/field.yaml without the cast, full
 # loop only): success r = 2 m 0.42 [0.24, 0.61], arrivals 9/2/3/10, final distance median
-# 11.7 m; from the 40 m starts it came no closer than 13-36 m in 7 of 12. Not held out.
+# 11.7 m; from the 40 m starts it came no closer than 13-36 m in 6 of 12. Not held out.
 # The field mission: the demo mission (missions/demo.yaml; its navigator, line hold and
 # arrival rule unchanged) for a start outside the plume, tens of metres downwind, in a
 # patchy, meandering plume. Flown by missions/campaign/field.yaml against
