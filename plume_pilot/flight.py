@@ -275,7 +275,6 @@ def fly_mission(
     :class:`VehicleError` only if the connection cannot be made (``summary.json`` then says
     so: outcome ``no_connection``)."""
     log = FlightLog(log_dir)
-    status = _Status(quiet, status_stream)
     t_wall0 = time.time()
     try:
         vehicle.connect(timeout_s=connect_timeout_s)
@@ -286,7 +285,7 @@ def fly_mission(
     # Opened once the vehicle answered, as the CSV: a flight that never connected leaves
     # only its summary.
     events = EventLog(log_dir / EVENTS_NAME) if log_dir is not None else None
-    status.events = events
+    status = _Status(quiet, status_stream, events)
     try:
         if on_connected is not None:
             on_connected()
